@@ -1,0 +1,50 @@
+"""``taichi-sail``: the command line. Subcommands outside ``taichi_sail`` (bridge,
+estimation, the browser app) register through the ``taichi_sail.commands`` entry points."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from importlib import metadata
+
+from . import __version__
+from .cli_common import run_command
+
+BUILTIN = ("taichi_sail.simulate", "taichi_sail.bench", "taichi_sail.ensemble_cli", "taichi_sail.views_cli")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="taichi-sail", description=__doc__.split("\n")[0])
+    parser.add_argument("--version", action="version", version=f"taichi-sail {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    import importlib
+
+    for modname in BUILTIN:
+        try:
+            mod = importlib.import_module(modname)
+        except ModuleNotFoundError as exc:
+            if exc.name == modname:
+                continue  # not written yet
+            raise
+        mod.register(sub)
+    for ep in sorted(metadata.entry_points(group="taichi_sail.commands"), key=lambda e: e.name):
+        try:
+            register = ep.load()
+        except (ImportError, AttributeError) as exc:
+            print(f"taichi-sail: warning: subcommand {ep.name!r} unavailable ({exc})", file=sys.stderr)
+            continue
+        register(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    return run_command(args.func, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,130 @@
+"""Command-line helpers shared by every ``taichi-sail`` subcommand (also by the plug-ins).
+
+Degrees and other non-SI units appear only here, at the edge, with the unit in the name.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+from .errors import ArchUnavailableError, ParameterError
+from .params import BoatParams, WindParams, check_target
+
+BOAT_OPTIONS = {
+    "length": "--length",
+    "width_ratio": "--width-ratio",
+    "height_ratio": "--height-ratio",
+    "sail_area_ratio": "--sail-area-ratio",
+    "keel_area_ratio": "--keel-area-ratio",
+    "rudder_area_ratio": "--rudder-area-ratio",
+    "ballast_ratio": "--ballast-ratio",
+}
+WIND_OPTIONS = {"mean": "--wind-mean", "std": "--wind-std", "dir_std": "--wind-dir-std"}
+
+
+class UsageError(Exception):
+    """A command-line mistake found after parsing; printed as is, exit status 2."""
+
+
+def number(text: str) -> float:
+    """argparse type: a float, with 'pi' expressions like 'pi/4' or '-pi/2' allowed."""
+    t = text.strip().lower().replace("pi", repr(math.pi))
+    try:
+        if not all(ch in "0123456789.+-*/e() " for ch in t):
+            raise ValueError
+        value = float(eval(t, {"__builtins__": {}}, {}))  # noqa: S307 - digits and operators only
+    except Exception:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    return value
+
+
+def integer(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+
+
+def point(text: str) -> tuple[float, float]:
+    """argparse type for 'X,Y' in metres."""
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a point X,Y (metres)")
+    try:
+        return float(parts[0]), float(parts[1])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a point X,Y (metres)") from None
+
+
+def add_boat_options(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("boat (seed section 2.1; defaults: the reference boat)")
+    ranges = BoatParams.ranges()
+    defaults = BoatParams()
+    for name, flag in BOAT_OPTIONS.items():
+        low, high = ranges[name]
+        g.add_argument(flag, dest=name, type=number, default=getattr(defaults, name),
+                       help=f"{name.replace('_', ' ')} in [{low:g}, {high:g}] (default %(default)s)")
+
+
+def add_wind_options(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("wind (seed section 2.2)")
+    ranges = WindParams.ranges()
+    defaults = WindParams()
+    units = {"mean": "m/s", "std": "m/s", "dir_std": "rad"}
+    for name, flag in WIND_OPTIONS.items():
+        low, high = ranges[name]
+        g.add_argument(flag, dest="wind_" + name, type=number, default=getattr(defaults, name),
+                       help=f"{name.replace('_', ' ')} {units[name]} in [{low:g}, {high:g}] (default %(default)s)")
+
+
+def add_engine_options(parser: argparse.ArgumentParser, engines=("taichi", "numpy")) -> None:
+    g = parser.add_argument_group("engine")
+    g.add_argument("--engine", choices=engines, default=engines[0], help="(default %(default)s)")
+    g.add_argument("--arch", choices=("cpu", "cuda", "vulkan"), default="cpu", help="Taichi backend (default cpu)")
+    g.add_argument("--precision", choices=("f64", "f32"), default="f64", help="Taichi float width (default f64)")
+    g.add_argument("--fallback-to-cpu", action="store_true", help="use the CPU when --arch is absent")
+
+
+def boat_from_args(args) -> BoatParams:
+    return BoatParams(**{name: getattr(args, name) for name in BOAT_OPTIONS})
+
+
+def wind_from_args(args) -> WindParams:
+    return WindParams(**{name: getattr(args, "wind_" + name) for name in WIND_OPTIONS})
+
+
+def target_from_args(args, attr: str = "target") -> tuple[float, float]:
+    return check_target(*getattr(args, attr), name="--target")
+
+
+def make_engine(args, setup):
+    """The engine that --engine, --arch and --precision ask for, with Taichi initialised."""
+    if args.engine == "numpy":
+        if getattr(args, "precision", "f64") != "f64":
+            raise UsageError("--precision f32 applies to the Taichi engine only; the NumPy engine is f64")
+        from .numpy_engine import NumpyEnsemble
+
+        return NumpyEnsemble(setup)
+    from . import runtime
+    from .taichi_engine import TaichiEnsemble
+
+    runtime.init(args.arch, args.precision, fallback_to_cpu=getattr(args, "fallback_to_cpu", False))
+    return TaichiEnsemble(setup)
+
+
+def fail(message: str) -> int:
+    print(f"taichi-sail: error: {message}", file=sys.stderr)
+    return 2
+
+
+def run_command(func, args) -> int:
+    """Run a subcommand, turning the project's input errors into exit status 2."""
+    try:
+        rc = func(args)
+    except (ParameterError, UsageError, ArchUnavailableError) as exc:
+        return fail(str(exc))
+    except BrokenPipeError:
+        return 0
+    return 0 if rc is None else int(rc)

@@ -1,0 +1,19 @@
+"""The project's exception types."""
+
+
+class ParameterError(ValueError):
+    """A user-supplied value is out of range, non-finite or of the wrong type.
+
+    The message names the parameter, the value and what is accepted, so the command
+    line prints it as it is (exit status 2) and the browser app shows it beside the field.
+    """
+
+    def __init__(self, name: str, value, accepted: str):
+        self.name = name
+        self.value = value
+        self.accepted = accepted
+        super().__init__(f"{name}: {value!r} is not accepted; expected {accepted}")
+
+
+class ArchUnavailableError(RuntimeError):
+    """The requested Taichi backend is not present on this machine."""

@@ -1,0 +1,135 @@
+"""The stochastic wind of seed section 3.2.
+
+Each boat has its own realization, fixed by its randoms ``r`` of shape (2, 2, 16), indexed
+``[function (0 speed, 1 direction), (0 r1, 1 r2), k-1]``:
+
+    y(t) = softplus(mu + sigma / sqrt(8) * sum_k sin(omega_k t + phi_k)),
+    omega_k = r1_k / (4 * 1.15^k),  phi_k = 2 pi r2_k / r1_k,
+
+with y1 (mu_v, sigma_v) the speed and y2 (pi, sigma_theta) the direction, and the wind
+velocity v_w = [y1 0] R(y2) = y1 [cos y2, sin y2] in the world frame.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import ParameterError
+
+N_TERMS = 16
+"""Sinusoids per component (seed: k = 1..16)."""
+
+RANDOMS_SHAPE = (2, 2, N_TERMS)
+"""Shape of one boat's randoms."""
+
+DIRECTION_MEAN = math.pi
+"""mu of the direction function y2 (seed section 3.2), rad."""
+
+_MASK64 = np.uint64(0xFFFFFFFFFFFFFFFF)
+
+
+def _splitmix64(z: np.ndarray) -> np.ndarray:
+    """SplitMix64 output function applied in place to a uint64 array (Steele et al. 2014)."""
+    with np.errstate(over="ignore"):
+        z ^= z >> np.uint64(30)
+        z *= np.uint64(0xBF58476D1CE4E5B9)
+        z ^= z >> np.uint64(27)
+        z *= np.uint64(0x94D049BB133111EB)
+        z ^= z >> np.uint64(31)
+    return z
+
+
+def draw_randoms(seed: int, n_boats: int, first_boat: int = 0) -> np.ndarray:
+    """Randoms r for boats ``first_boat .. first_boat + n_boats - 1``.
+
+    A counter-based generator: each value is SplitMix64 of (seed, boat index, slot), so
+    boat i's wind depends only on (seed, i), never on how many boats are drawn, and a
+    million boats take a fraction of a second. Values are uniform on (0, 1] (D9: never 0,
+    because the phase divides by r1).
+
+    Returns
+    -------
+    ndarray, shape (n_boats, 2, 2, 16), float64
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not (0 <= seed < 2**63):
+        raise ParameterError("seed", seed, "an integer in [0, 2**63)")
+    if isinstance(n_boats, bool) or not isinstance(n_boats, (int, np.integer)) or n_boats < 0:
+        raise ParameterError("boats", n_boats, "a non-negative integer")
+    pairs = 2 * N_TERMS  # one 64-bit hash gives two 32-bit uniforms
+    golden = np.uint64(0x9E3779B97F4A7C15)
+    with np.errstate(over="ignore"):
+        key = _splitmix64(np.array([seed], dtype=np.uint64) * golden + golden)[0]
+        # the SplitMix64 stream of this seed, at position (boat * 32 + pair)
+        z = np.arange(first_boat * pairs, (first_boat + n_boats) * pairs, dtype=np.uint64)
+        z += np.uint64(1)
+        z *= golden
+        z += key
+    bits = _splitmix64(z).view(np.uint32)
+    # each 32-bit word k -> (k + 1) / 2^32, uniform on (0, 1]
+    u = bits.astype(np.float64)
+    u += 1.0
+    u *= 1.0 / 4294967296.0
+    return u.reshape(n_boats, *RANDOMS_SHAPE)
+
+
+def check_randoms(randoms, n_boats: int | None = None) -> np.ndarray:
+    """Validate explicit randoms: shape (2, 2, 16) or (N, 2, 2, 16), values in (0, 1].
+
+    Returns them as float64 of shape (N, 2, 2, 16).
+    """
+    r = np.asarray(randoms, dtype=np.float64)
+    if r.shape == RANDOMS_SHAPE:
+        r = r[None]
+    if r.ndim != 4 or r.shape[1:] != RANDOMS_SHAPE:
+        raise ParameterError("wind randoms", f"array of shape {np.shape(randoms)}",
+                             "shape (2, 2, 16) for one boat or (N, 2, 2, 16)")
+    if n_boats is not None and r.shape[0] not in (1, n_boats):
+        raise ParameterError("wind randoms", f"{r.shape[0]} boats of randoms",
+                             f"randoms for 1 or {n_boats} boats")
+    if not np.all(np.isfinite(r)) or np.any(r <= 0.0) or np.any(r > 1.0):
+        raise ParameterError("wind randoms", "values outside (0, 1]", "values in (0, 1] (D9)")
+    return r
+
+
+def frequencies_and_phases(randoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """omega_k = r1_k / (4 * 1.15^k) in rad/s and phi_k = 2 pi r2_k / r1_k in rad.
+
+    ``randoms`` (..., 2, 2, 16) -> two arrays (..., 2, 16) indexed [function, k-1].
+    """
+    k = np.arange(1, N_TERMS + 1, dtype=np.float64)
+    r1 = randoms[..., 0, :]
+    r2 = randoms[..., 1, :]
+    return r1 / (4.0 * 1.15**k), 2.0 * np.pi * r2 / r1
+
+
+def softplus(u):
+    """ln(1 + exp(u)) evaluated stably as max(u, 0) + log1p(exp(-|u|)) (D10)."""
+    return np.maximum(u, 0.0) + np.log1p(np.exp(-np.abs(u)))
+
+
+def inner_sum(t, omega: np.ndarray, phase: np.ndarray) -> np.ndarray:
+    """S(t) = sum_k sin(omega_k t + phi_k); omega, phase (..., 16) -> (...)."""
+    return np.sin(omega * np.asarray(t)[..., None] + phase).sum(axis=-1)
+
+
+def wind_velocity(t, omega: np.ndarray, phase: np.ndarray, mean, std, dir_std) -> np.ndarray:
+    """True wind velocity v_w(t) in the world frame, m/s.
+
+    Parameters
+    ----------
+    t : float or ndarray broadcastable to (N,)
+    omega, phase : ndarray (N, 2, 16)
+    mean, std, dir_std : float or ndarray (N,)  (mu_v m/s, sigma_v m/s, sigma_theta rad)
+
+    Returns
+    -------
+    ndarray (N, 2): [v_wx, v_wy]
+    """
+    t = np.asarray(t, dtype=np.float64)
+    arg = omega * t[..., None, None] + phase if t.ndim else omega * t + phase
+    s = np.sin(arg).sum(axis=-1)
+    speed = softplus(mean + std / math.sqrt(8.0) * s[..., 0])
+    direction = softplus(DIRECTION_MEAN + dir_std / math.sqrt(8.0) * s[..., 1])
+    return np.stack([speed * np.cos(direction), speed * np.sin(direction)], axis=-1)

@@ -1,0 +1,1 @@
+"""(see its issue)"""
