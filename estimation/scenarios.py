@@ -1,0 +1,236 @@
+"""Scenarios for the evaluation: boats sailed through the engine, truth recorded at 10 Hz.
+
+Every run of a scenario is one lane of one ensemble (the ensemble is the only
+implementation; a run is a boat of it), advanced in steps of 5 at dt = 0.02 s, so the
+truth is recorded every 0.1 s: state, actual rudder and sail, and the true wind at the
+boat from ``Ensemble.wind_at``.
+
+The boats are sailed by a small helmsman of this module (heading hold, sail trim to the
+apparent wind, tacks on a timer), or, for the passage, by the engine's own autopilot
+(``ens.set_autopilot``) where the engine has one. The helmsman reads the true state and
+true wind: it is part of the simulated world, not of the estimator.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from taichi_sail.engine import RUNNING, EnsembleSetup
+from taichi_sail.errors import ParameterError
+from taichi_sail.params import BoatParams, WindParams
+
+from .angles import wrap
+
+RECORD_STEPS = 5
+"""Engine steps between records (dt 0.02 s -> 10 Hz)."""
+
+SAIL_ATTACK = 0.5
+"""Angle of attack the helmsman trims the sail to, rad: f1 peaks at |Arg v_WS| ~ 2.6 rad,
+i.e. pi - 2.6 ~ 0.54 rad between the apparent wind and the chord."""
+
+CLOSE_HAULED_TWA = math.radians(60.0)
+"""True-wind angle of the close-hauled legs, rad. The seed's boat makes almost no ground
+to windward at any angle (measured velocity made good upwind about 0 at 50 to 80 deg with
+this helmsman): 60 deg is where it still keeps way on and tacks reliably."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named manoeuvre plan.
+
+    mode: 'heading' (hold ``twa`` off the mean wind), 'beat' (close-hauled, tack every
+    ``tack_every`` s) or 'passage' (to ``target``).
+    """
+
+    name: str
+    mode: str
+    twa: float = math.pi / 2.0
+    tack_every: float = 60.0
+    target: tuple = (-500.0, 800.0)
+    description: str = ""
+
+
+SCENARIOS = {
+    "beam_reach": Scenario("beam_reach", "heading", twa=math.pi / 2.0,
+                           description="beam reach, true wind on the port beam, no manoeuvres"),
+    "close_hauled": Scenario("close_hauled", "beat", twa=CLOSE_HAULED_TWA, tack_every=60.0,
+                             description="close-hauled at 60 deg to the true wind, a tack every 60 s"),
+    "run": Scenario("run", "heading", twa=math.radians(170.0),
+                    description="running 170 deg off the mean wind, sail out"),
+    "passage": Scenario("passage", "passage", target=(-500.0, 800.0),
+                        description="autopilot passage to (-500, 800) m: a turn through the wind onto the "
+                                    "other board, then a broad reach; records end at arrival"),
+}
+
+
+@dataclass
+class Truth:
+    """Recorded truth of n_runs boats over n_t records (every 0.1 s).
+
+    t: (n_t,) s; state: (n_runs, n_t, 8) in STATE_NAMES order; rudder, sail: (n_runs, n_t)
+    actual angles, rad; wind: (n_runs, n_t, 2) world-frame true wind, m/s; status: (n_runs, n_t).
+    """
+
+    t: np.ndarray
+    state: np.ndarray
+    rudder: np.ndarray
+    sail: np.ndarray
+    wind: np.ndarray
+    status: np.ndarray
+    scenario: str = ""
+    boats: list = field(default_factory=list)
+    winds: list = field(default_factory=list)
+    tacks: np.ndarray | None = None
+
+    @property
+    def n_runs(self) -> int:
+        return self.state.shape[0]
+
+    def run(self, i: int) -> Truth:
+        """The truth of run i alone (arrays keep a leading axis of 1)."""
+        sl = slice(i, i + 1)
+        return Truth(self.t, self.state[sl], self.rudder[sl], self.sail[sl], self.wind[sl], self.status[sl],
+                     self.scenario, self.boats[sl], self.winds[sl],
+                     None if self.tacks is None else self.tacks[sl])
+
+
+def apparent_wind_hull(state: np.ndarray, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Apparent wind over the hull, hull frame, v_WH = (v_W - v) R(-alpha): (N,) x and y."""
+    ax, ay = wind[:, 0] - state[:, 2], wind[:, 1] - state[:, 3]
+    c, s = np.cos(state[:, 4]), np.sin(state[:, 4])
+    return ax * c + ay * s, -ax * s + ay * c
+
+
+class Helmsman:
+    """Heading hold by a PD rudder law and sail trim to the apparent wind, for N boats."""
+
+    def __init__(self, n: int, kp: float = 1.0, ki: float = 0.2, kd: float = 0.5, dt: float = 0.1):
+        self.kp, self.ki, self.kd, self.dt = kp, ki, kd, dt
+        self.sail_side = np.ones(n)
+        self.integral = np.zeros(n)
+
+    def rudder(self, state: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        # positive rudder turns to starboard (alpha decreases), so the sign is minus. The
+        # integral is needed: only the rudder makes a yaw moment, and it must cancel the
+        # leeway flow over it, so a P law leaves a steady heading error of 20 deg or more.
+        err = wrap(heading - state[:, 4])
+        small = np.abs(err) < 0.3  # no wind-up through tacks
+        self.integral = np.where(small, np.clip(self.integral + err * self.dt, -2.0, 2.0), self.integral)
+        return -self.kp * err - self.ki * self.integral + self.kd * state[:, 5]
+
+    def sail(self, state: np.ndarray, wind: np.ndarray) -> np.ndarray:
+        wx, wy = apparent_wind_hull(state, wind)
+        awa = np.arctan2(-wy, -wx)  # where the apparent wind comes from, hull frame, port +
+        # keep the boom on its side near dead downwind (no gybing back and forth)
+        flip = np.abs(awa) < math.radians(150.0)
+        self.sail_side = np.where(flip, np.sign(awa + 1e-12), self.sail_side)
+        return self.sail_side * np.clip(np.abs(awa) - SAIL_ATTACK, 0.0, math.pi / 2.0)
+
+
+def _has_autopilot(ens) -> bool:
+    """True when the engine has a working autopilot (the lead's issue 3)."""
+    if not callable(getattr(ens, "set_autopilot", None)):
+        return False
+    try:
+        ens.get("tacks")
+    except (KeyError, ValueError, AttributeError):
+        return False
+    return True
+
+
+def simulate(scenario: Scenario | str, n_runs: int, duration: float, seed: int = 0,
+             boats: BoatParams | list | None = None, winds: WindParams | list | None = None,
+             engine: str = "taichi", use_autopilot: bool | None = None) -> Truth:
+    """Sail ``n_runs`` boats (one ensemble, each lane its own wind from ``seed``) and record the truth.
+
+    ``engine`` is 'taichi' (needs ``taichi_sail.runtime.init`` first) or 'numpy'.
+    ``use_autopilot`` (passage only): None uses the engine's autopilot if it has one.
+    """
+    if isinstance(scenario, str):
+        if scenario not in SCENARIOS:
+            raise ParameterError("scenario", scenario, "one of " + ", ".join(SCENARIOS))
+        scenario = SCENARIOS[scenario]
+    setup = EnsembleSetup.build(n_runs, boats=boats, wind=winds, seed=seed)
+    if engine == "numpy":
+        from taichi_sail.numpy_engine import NumpyEnsemble
+        ens = NumpyEnsemble(setup)
+    elif engine == "taichi":
+        from taichi_sail.taichi_engine import TaichiEnsemble
+        ens = TaichiEnsemble(setup)
+    else:
+        raise ParameterError("engine", engine, "'taichi' or 'numpy'")
+    n_t = int(round(duration / (RECORD_STEPS * setup.dt))) + 1
+    helm = Helmsman(n_runs)
+    side = np.ones(n_runs)  # +1: wind on the port side (heading = from-direction - twa)
+    last_tack = np.zeros(n_runs)
+    autopilot = False
+    if scenario.mode == "passage":
+        autopilot = _has_autopilot(ens) if use_autopilot is None else use_autopilot
+        if autopilot:
+            ens.set_autopilot(True, scenario.target[0], scenario.target[1])
+    out_state = np.empty((n_runs, n_t, 8))
+    out_rudder = np.empty((n_runs, n_t))
+    out_sail = np.empty((n_runs, n_t))
+    out_wind = np.empty((n_runs, n_t, 2))
+    out_status = np.empty((n_runs, n_t), dtype=np.int32)
+    tacks = np.zeros(n_runs, dtype=int)
+    for k in range(n_t):
+        state = ens.state()
+        wind = ens.wind_at()
+        out_state[:, k] = state
+        out_wind[:, k] = wind
+        out_rudder[:, k] = ens.get("rudder")
+        out_sail[:, k] = ens.get("sail")
+        out_status[:, k] = ens.get("status")
+        if k == n_t - 1:
+            break
+        t = ens.t
+        from_dir = np.arctan2(-wind[:, 1], -wind[:, 0])
+        if scenario.mode == "heading":
+            heading = np.full(n_runs, -scenario.twa)  # mean wind from 0 rad, on the port side
+        elif scenario.mode == "beat":
+            due = (t - last_tack >= scenario.tack_every) & (t > 0)
+            side = np.where(due, -side, side)
+            tacks += due
+            last_tack = np.where(due, t, last_tack)
+            heading = from_dir - side * scenario.twa
+        else:
+            heading = None
+            if not autopilot:
+                heading, side, n_new = _passage_heading(state, from_dir, scenario.target, side)
+                tacks += n_new
+        if heading is not None:
+            ens.command(rudder=helm.rudder(state, heading), sail=helm.sail(state, wind))
+        ens.advance(RECORD_STEPS)
+    if autopilot:
+        try:
+            tacks = np.asarray(ens.get("tacks"), dtype=int)
+        except (KeyError, ValueError, AttributeError):
+            pass
+    t = np.arange(n_t) * RECORD_STEPS * setup.dt
+    return Truth(t, out_state, out_rudder, out_sail, out_wind, out_status, scenario.name,
+                 list(setup.designs), [WindParams(*w) for w in setup.wind], tacks)
+
+
+def _passage_heading(state, from_dir, target, side, margin=math.radians(10.0)):
+    """Head for the target; when it lies within CLOSE_HAULED_TWA of the wind, beat,
+    tacking when the target has moved ``margin`` past the wind to the other side."""
+    bearing = np.arctan2(target[1] - state[:, 1], target[0] - state[:, 0])
+    off = wrap(bearing - from_dir)  # > 0: target to the left of the wind
+    upwind = np.abs(off) < CLOSE_HAULED_TWA
+    # side +1 sails heading from_dir - twa (to the right of the wind)
+    want = np.where(off > margin, -1.0, np.where(off < -margin, 1.0, side))
+    new_side = np.where(upwind, want, side)
+    n_new = (upwind & (new_side != side)).astype(int)
+    heading = np.where(upwind, from_dir - new_side * CLOSE_HAULED_TWA, bearing)
+    arrived = np.hypot(target[0] - state[:, 0], target[1] - state[:, 1]) < 10.0
+    heading = np.where(arrived, state[:, 4], heading)
+    return heading, new_side, n_new
+
+
+def running(truth: Truth) -> np.ndarray:
+    """(n_runs,) True where the boat never stopped running (no capsize or NaN)."""
+    return np.all(truth.status == RUNNING, axis=1)
