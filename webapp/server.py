@@ -1,0 +1,346 @@
+"""The browser app's server: Starlette routes, one WebSocket per tab, one boat per tab.
+
+HTTP (JSON):
+- ``GET /`` the page; ``GET /static/...`` its script and style;
+- ``GET /api/config`` ranges, defaults and units of every set-up field;
+- ``POST /api/views`` boat fields -> ``{side, front}`` SVG; 422 ``{errors}`` if any field is bad;
+- ``POST /api/validate`` the whole set-up -> 200 or 422 ``{errors}``, nothing applied;
+- ``POST /api/sessions/{id}/setup`` the whole set-up -> a fresh boat at the start, paused;
+- ``POST /api/sessions/{id}/target`` ``{target_x, target_y}`` -> moves the target (also mid-run);
+- ``POST /api/sessions/{id}/ensemble`` ``{ensemble_boats, ensemble_duration}`` -> fan and histogram SVG;
+- ``GET /api/health`` sessions open, the simulation thread and how many threads ever ran Taichi.
+
+WebSocket ``/ws``: the server opens a session and says ``{"type": "hello", "session": id}``; the
+page sends ``run``, ``pause``, ``resume``, ``reset``, ``controls`` {rudder, sail} (rad),
+``mode`` {mode: manual|autopilot} and ``speed`` {value}; the server streams ``frame`` messages
+(readouts, top view SVG, heeled front view SVG) about 20 times a second while the boat runs.
+Closing the socket (closing the tab) ends the session and frees its boat.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import math
+import time
+import uuid
+from pathlib import Path
+
+from starlette.applications import Starlette
+from starlette.requests import Request
+from starlette.responses import FileResponse, JSONResponse, Response
+from starlette.routing import Mount, Route, WebSocketRoute
+from starlette.staticfiles import StaticFiles
+from starlette.websockets import WebSocket, WebSocketDisconnect
+
+from taichi_sail import views
+
+from .sim import BoatSim, SimThread, run_ensemble
+from .validate import (
+    DEFAULT_TARGET,
+    SPEED_RANGE,
+    Invalid,
+    Setup,
+    config,
+    parse_boat_only,
+    parse_ensemble,
+    parse_setup,
+    parse_target,
+)
+
+STATIC = Path(__file__).resolve().parent / "static"
+FRAME_INTERVAL = 0.05
+"""Wall seconds between frames while running (20 frames per second)."""
+MAX_STEPS_PER_FRAME = 5000
+"""Cap on RK4 steps per frame, so a slow machine lags real time instead of stalling."""
+
+
+class Session:
+    """One tab: its boat (on the sim thread), run state and the socket it streams to."""
+
+    def __init__(self, sim: SimThread, ws: WebSocket):
+        self.id = uuid.uuid4().hex[:16]
+        self.sim, self.ws = sim, ws
+        self.boat = BoatSim(sim)
+        self.running = False
+        self.speed = 1.0
+        self.lock = asyncio.Lock()
+        self.task: asyncio.Task | None = None
+        self.last_snapshot: dict | None = None
+        self.ensemble_busy = False
+
+    async def configure(self, setup: Setup) -> dict:
+        async with self.lock:
+            self.running = False
+            self.last_snapshot = await self.sim.run(self.boat.configure, setup)
+        await self.send_frame()
+        return self.last_snapshot
+
+    async def send_frame(self) -> None:
+        snap = self.last_snapshot
+        if snap is None:
+            return
+        setup = self.boat.setup
+        target = setup.target
+        dist = math.hypot(snap["x"] - target[0], snap["y"] - target[1])
+        readouts = {
+            "t_s": snap["t"], "speed_m_s": math.hypot(snap["vx"], snap["vy"]),
+            "heading_deg": math.degrees(snap["alpha"]) % 360.0, "heel_deg": math.degrees(snap["beta"]),
+            "rudder_deg": math.degrees(snap["rudder"]), "sail_deg": math.degrees(snap["sail"]),
+            "distance_m": dist, "wind_speed_m_s": math.hypot(snap["wind_x"], snap["wind_y"]),
+            "wind_dir_deg": math.degrees(math.atan2(snap["wind_y"], snap["wind_x"])) % 360.0,
+            "x_m": snap["x"], "y_m": snap["y"],
+        }
+        top = views.top_view(setup.boat, snap, target=target, track=snap["track"],
+                             wind=(snap["wind_x"], snap["wind_y"]), arrival_radius=setup.arrival_radius,
+                             width=640, height=480, label=f"t = {snap['t']:.1f} s, {snap['status']}")
+        front = views.front_view(setup.boat, roll=snap["beta"], fixed_frame=True, width=260, height=380)
+        msg = {"type": "frame", "running": self.running, "status": snap["status"], "mode": snap["mode"],
+               "speed": self.speed, "readouts": readouts, "top": top, "front": front,
+               "rudder_cmd": snap["rudder_cmd"], "sail_cmd": snap["sail_cmd"], "tacks": snap["tacks"],
+               "autopilot_available": snap["autopilot_available"], "autopilot_note": snap["autopilot_note"]}
+        with contextlib.suppress(Exception):
+            await self.ws.send_text(json.dumps(msg))
+
+    async def loop(self) -> None:
+        """Advance in real time times ``speed`` while running; one frame per FRAME_INTERVAL."""
+        last = time.monotonic()
+        owed = 0.0
+        while True:
+            await asyncio.sleep(FRAME_INTERVAL)
+            now = time.monotonic()
+            elapsed, last = now - last, now
+            if not self.running:
+                owed = 0.0
+                continue
+            async with self.lock:
+                dt = self.boat.ens.dt
+                owed += elapsed * self.speed / dt
+                n = min(int(owed), MAX_STEPS_PER_FRAME)
+                owed = min(owed - n, MAX_STEPS_PER_FRAME)
+                self.last_snapshot = await self.sim.run(self.boat.step, n)
+                if self.last_snapshot["status"] != "running":
+                    self.running = False
+            await self.send_frame()
+
+    async def handle(self, msg: dict) -> None:
+        kind = msg.get("type")
+        if kind in ("run", "resume"):
+            if self.last_snapshot and self.last_snapshot["status"] == "running":
+                self.running = True
+        elif kind == "pause":
+            self.running = False
+        elif kind == "reset":
+            await self.configure(self.boat.setup)
+            return
+        elif kind == "controls":
+            rudder, sail = msg.get("rudder"), msg.get("sail")
+            for name, v in (("rudder", rudder), ("sail", sail)):
+                if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)):
+                    await self.error({name: f"{name}: {v!r} is not accepted; expected a number of radians"})
+                    return
+            async with self.lock:
+                await self.sim.run(self.boat.command, rudder, sail)
+                self.last_snapshot = await self.sim.run(self.boat.snapshot)
+        elif kind == "mode":
+            mode = msg.get("mode")
+            if mode not in ("manual", "autopilot"):
+                await self.error({"mode": f"mode: {mode!r} is not accepted; expected 'manual' or 'autopilot'"})
+                return
+            async with self.lock:
+                await self.sim.run(self.boat.set_mode, mode)
+                self.last_snapshot = await self.sim.run(self.boat.snapshot)
+        elif kind == "speed":
+            v = msg.get("value")
+            lo, hi = SPEED_RANGE
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (lo <= v <= hi):
+                await self.error({"speed": f"speed: {v!r} is not accepted; expected a number in [{lo:g}, {hi:g}]"})
+                return
+            self.speed = float(v)
+        else:
+            await self.error({"request": f"unknown message type {kind!r}"})
+            return
+        await self.send_frame()
+
+    async def error(self, errors: dict) -> None:
+        with contextlib.suppress(Exception):
+            await self.ws.send_text(json.dumps({"type": "error", "errors": errors}))
+
+    async def close(self) -> None:
+        if self.task is not None:
+            self.task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await self.task
+        async with self.lock:
+            await self.sim.run(self.boat.close)
+
+
+def create_app(arch: str = "cpu", precision: str = "f64") -> Starlette:
+    sim = SimThread(arch, precision)
+    sessions: dict[str, Session] = {}
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app):
+        app.state.taichi = await sim.start()
+        yield
+        for s in list(sessions.values()):
+            await s.close()
+        sessions.clear()
+        sim.shutdown()
+
+    async def body(request: Request):
+        try:
+            return await request.json()
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            raise Invalid({"request": "the request body is not JSON"}) from None
+
+    def invalid(exc: Invalid) -> JSONResponse:
+        return JSONResponse({"errors": exc.errors}, status_code=422)
+
+    def session_of(request: Request) -> Session | None:
+        return sessions.get(request.path_params["sid"])
+
+    async def index(request: Request):
+        return FileResponse(STATIC / "index.html")
+
+    async def favicon(request: Request):
+        return Response(status_code=204)
+
+    async def api_config(request: Request):
+        return JSONResponse(config())
+
+    async def api_views(request: Request):
+        try:
+            boat = parse_boat_only(await body(request))
+        except Invalid as exc:
+            return invalid(exc)
+        return JSONResponse({"side": views.side_view(boat, fixed_frame=True, width=560, height=380),
+                             "front": views.front_view(boat, fixed_frame=True, width=260, height=380)})
+
+    async def api_validate(request: Request):
+        try:
+            parse_setup(await body(request))
+        except Invalid as exc:
+            return invalid(exc)
+        return JSONResponse({"ok": True})
+
+    async def api_setup(request: Request):
+        s = session_of(request)
+        if s is None:
+            return JSONResponse({"errors": {"session": "no such session (is the tab's socket open?)"}}, 404)
+        try:
+            setup = parse_setup(await body(request))
+        except Invalid as exc:
+            return invalid(exc)
+        snap = await s.configure(setup)
+        return JSONResponse({"ok": True, "t": snap["t"], "autopilot_available": snap["autopilot_available"],
+                             "side": views.side_view(setup.boat, fixed_frame=True, width=560, height=380)})
+
+    async def api_target(request: Request):
+        s = session_of(request)
+        if s is None:
+            return JSONResponse({"errors": {"session": "no such session"}}, 404)
+        try:
+            data = await body(request)
+            errors: dict[str, str] = {}
+            target = parse_target(data if isinstance(data, dict) else {}, errors)
+            if errors:
+                raise Invalid(errors)
+        except Invalid as exc:
+            return invalid(exc)
+        async with s.lock:
+            await s.sim.run(s.boat.set_target, target)
+            s.last_snapshot = await s.sim.run(s.boat.snapshot)
+        await s.send_frame()
+        return JSONResponse({"ok": True, "target": list(target)})
+
+    async def api_ensemble(request: Request):
+        s = session_of(request)
+        if s is None:
+            return JSONResponse({"errors": {"session": "no such session"}}, 404)
+        try:
+            n, duration = parse_ensemble(await body(request))
+        except Invalid as exc:
+            return invalid(exc)
+        if s.ensemble_busy:
+            return JSONResponse({"errors": {"ensemble_boats": "an ensemble is already running in this tab"}}, 409)
+        s.ensemble_busy = True
+        t0 = time.monotonic()
+        try:
+            snap = s.last_snapshot
+            gen = await sim.run(run_ensemble, sim, s.boat.setup, n, duration, snap["mode"], snap["rudder_cmd"],
+                                snap["sail_cmd"])
+
+            def step(g):
+                try:
+                    next(g)
+                    return None
+                except StopIteration as stop:
+                    return stop.value
+
+            result = None
+            while result is None:
+                result = await sim.run(step, gen)  # one chunk at a time: other tabs keep sailing
+        finally:
+            s.ensemble_busy = False
+        setup = s.boat.setup
+        tracks = [tr[:: max(1, len(tr) // 400)] + [tr[-1]] for tr in result["tracks"]]
+        how = "autopilot" if result["autopilot"] else (
+            f"fixed controls: rudder {math.degrees(snap['rudder_cmd']):.0f} deg, sail "
+            f"{math.degrees(snap['sail_cmd']):.0f} deg")
+        label = f"{n} boats, {result['t_end']:.0f} s, {how}"
+        return JSONResponse({
+            "fan": views.fan_view(tracks, setup.target, setup.arrival_radius, result["arrived"], label=label),
+            "histogram": views.histogram_view(result["arrival_times"], n),
+            "arrived": len(result["arrival_times"]), "boats": n, "autopilot": result["autopilot"],
+            "arrival_times": result["arrival_times"], "status": result["status"],
+            "wall_s": time.monotonic() - t0,
+        })
+
+    async def api_health(request: Request):
+        return JSONResponse({"ok": True, "sessions": len(sessions), "taichi": getattr(request.app.state, "taichi",
+                                                                                     None),
+                             "sim_thread_calls": sim.calls, "sim_threads_seen": len(sim.threads_seen)})
+
+    async def ws_endpoint(ws: WebSocket):
+        await ws.accept()
+        s = Session(sim, ws)
+        sessions[s.id] = s
+        try:
+            await ws.send_text(json.dumps({"type": "hello", "session": s.id, "default_target": DEFAULT_TARGET}))
+            await s.configure(parse_setup({}))
+            s.task = asyncio.create_task(s.loop())
+            while True:
+                text = await ws.receive_text()
+                try:
+                    msg = json.loads(text)
+                    if not isinstance(msg, dict):
+                        raise ValueError
+                except ValueError:
+                    await s.error({"request": "messages must be JSON objects"})
+                    continue
+                await s.handle(msg)
+        except WebSocketDisconnect:
+            pass
+        finally:
+            sessions.pop(s.id, None)
+            await s.close()
+
+    routes = [
+        Route("/", index),
+        Route("/favicon.ico", favicon),
+        Route("/api/config", api_config),
+        Route("/api/views", api_views, methods=["POST"]),
+        Route("/api/validate", api_validate, methods=["POST"]),
+        Route("/api/sessions/{sid}/setup", api_setup, methods=["POST"]),
+        Route("/api/sessions/{sid}/target", api_target, methods=["POST"]),
+        Route("/api/sessions/{sid}/ensemble", api_ensemble, methods=["POST"]),
+        Route("/api/health", api_health),
+        WebSocketRoute("/ws", ws_endpoint),
+        Mount("/static", StaticFiles(directory=STATIC), name="static"),
+    ]
+    app = Starlette(routes=routes, lifespan=lifespan)
+    app.state.sessions = sessions
+    app.state.sim = sim
+    return app

@@ -1,0 +1,278 @@
+"""The simulations behind the browser app, all on one thread.
+
+Taichi kernels are not thread-safe, so every call that touches the Taichi runtime (init,
+building an ensemble, advancing it, reading or writing its arrays) runs on the one thread
+of ``SimThread``; the asyncio loop awaits it. ``BoatSim`` and ``run_ensemble`` check that
+they are on that thread and refuse otherwise.
+
+One tab's boat is ``BoatSim``: a ``TaichiEnsemble`` of one boat (the ensemble is the only
+implementation; one boat is an ensemble of one).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import functools
+import math
+import threading
+
+import numpy as np
+
+from taichi_sail.engine import ARRIVED, RUNNING, STATUS_NAMES, EnsembleSetup
+
+from .validate import Setup
+
+TRACK_POINTS_MAX = 4000
+"""Points kept in a live track; past this every other point is dropped (the view stays light)."""
+
+
+class SimThread:
+    """The single thread that owns the Taichi runtime."""
+
+    def __init__(self, arch: str = "cpu", precision: str = "f64"):
+        self.arch, self.precision = arch, precision
+        self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="taichi-sim")
+        self.ident: int | None = None
+        self.calls = 0
+        self.threads_seen: set[int] = set()
+
+    async def run(self, fn, *args, **kwargs):
+        loop = asyncio.get_running_loop()
+        return await loop.run_in_executor(self._pool, functools.partial(self._call, fn, *args, **kwargs))
+
+    def _call(self, fn, *args, **kwargs):
+        self.calls += 1
+        self.threads_seen.add(threading.get_ident())
+        return fn(*args, **kwargs)
+
+    def check(self) -> None:
+        """Raise unless called on the simulation thread (a guard on every Taichi call)."""
+        if threading.get_ident() != self.ident:
+            raise RuntimeError("Taichi called off the simulation thread")
+
+    async def start(self) -> dict:
+        """Initialise Taichi on the thread and compile the kernel with a one-step warm-up."""
+        def init():
+            from taichi_sail import runtime
+            from taichi_sail.taichi_engine import TaichiEnsemble
+
+            self.ident = threading.get_ident()
+            settings = runtime.init(self.arch, self.precision)
+            ens = TaichiEnsemble(EnsembleSetup.build(1))
+            ens.advance(1)
+            ens.get("x")
+            return settings
+
+        return await self.run(init)
+
+    def shutdown(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _on_sim_thread(method):
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        self.sim.check()
+        return method(self, *args, **kwargs)
+
+    return wrapper
+
+
+class Pilot:
+    """Adapter over the engine's planned autopilot API, ``ens.set_autopilot(enabled, target_x,
+    target_y, arrival_radius)``. Where the engine lacks it, ``available`` is False and the boat
+    stays under ``command()`` (manual)."""
+
+    def __init__(self, ens):
+        self.ens = ens
+        fn = getattr(ens, "set_autopilot", None)
+        self.available = False
+        self.reason = "this engine has no set_autopilot() yet"
+        if callable(fn):
+            try:
+                fn(False, 0.0, 0.0)
+                self.available = True
+                self.reason = ""
+            except (NotImplementedError, AttributeError, TypeError) as exc:
+                self.reason = f"set_autopilot() failed: {exc}"
+
+    def engage(self, enabled: bool, target, radius: float) -> bool:
+        if not self.available:
+            return False
+        self.ens.set_autopilot(bool(enabled), float(target[0]), float(target[1]), arrival_radius=float(radius))
+        return bool(enabled)
+
+    def tacks(self) -> int | None:
+        if not self.available:
+            return None
+        try:
+            return int(self.ens.get("tacks")[0])
+        except (KeyError, AttributeError, NotImplementedError, IndexError):
+            return None
+
+
+class BoatSim:
+    """One browser tab's boat: set-up, engine, controls and track. Methods run on the sim thread."""
+
+    def __init__(self, sim: SimThread):
+        self.sim = sim
+        self.ens = None
+        self.setup: Setup | None = None
+        self.pilot: Pilot | None = None
+        self.mode = "manual"
+        self.rudder_cmd, self.sail_cmd = 0.0, math.pi / 4
+        self.track: list[tuple[float, float]] = []
+        self.arrived_at: float | None = None
+
+    @_on_sim_thread
+    def configure(self, setup: Setup) -> dict:
+        """A fresh boat at the seed's start with this set-up (the old one is dropped)."""
+        from taichi_sail.taichi_engine import TaichiEnsemble
+
+        ens = TaichiEnsemble(EnsembleSetup.build(1, setup.boat, setup.wind, seed=setup.seed))
+        self.ens, self.setup = ens, setup
+        self.pilot = Pilot(ens)
+        self.arrived_at = None
+        self.track = [(0.0, 0.0)]
+        self.rudder_cmd, self.sail_cmd = float(ens.get("rudder_cmd")[0]), float(ens.get("sail_cmd")[0])
+        self._apply_mode()
+        return self.snapshot()
+
+    def _apply_mode(self) -> None:
+        if self.mode == "autopilot" and self.pilot is not None and self.pilot.available:
+            self.pilot.engage(True, self.setup.target, self.setup.arrival_radius)
+        else:
+            if self.pilot is not None and self.pilot.available:
+                self.pilot.engage(False, self.setup.target, self.setup.arrival_radius)
+            self.ens.command(rudder=self.rudder_cmd, sail=self.sail_cmd)
+
+    @_on_sim_thread
+    def set_mode(self, mode: str) -> str:
+        """'manual' or 'autopilot'; autopilot falls back to manual where the engine has none."""
+        if mode == "autopilot" and not (self.pilot and self.pilot.available):
+            mode = "manual"
+        self.mode = mode
+        if self.ens is not None:
+            self._apply_mode()
+        return self.mode
+
+    @_on_sim_thread
+    def command(self, rudder=None, sail=None) -> None:
+        lim = self.ens.setup.limits
+        if rudder is not None:
+            self.rudder_cmd = float(np.clip(rudder, -lim.rudder_max, lim.rudder_max))
+        if sail is not None:
+            self.sail_cmd = float(np.clip(sail, -lim.sail_max, lim.sail_max))
+        if self.mode == "manual":
+            self.ens.command(rudder=self.rudder_cmd, sail=self.sail_cmd)
+
+    @_on_sim_thread
+    def set_target(self, target) -> None:
+        import dataclasses
+
+        self.setup = dataclasses.replace(self.setup, target=(float(target[0]), float(target[1])))
+        if self.mode == "autopilot":
+            self._apply_mode()
+
+    @_on_sim_thread
+    def step(self, n_steps: int) -> dict:
+        """Advance ``n_steps`` RK4 steps (one kernel launch) and return the snapshot."""
+        if n_steps > 0 and self.running_status():
+            self.ens.advance(int(n_steps))
+            x, y = float(self.ens.get("x")[0]), float(self.ens.get("y")[0])
+            self.track.append((x, y))
+            if len(self.track) > TRACK_POINTS_MAX:
+                self.track = self.track[::2] + ([self.track[-1]] if len(self.track) % 2 == 0 else [])
+            tx, ty = self.setup.target
+            if self.arrived_at is None and math.hypot(x - tx, y - ty) <= self.setup.arrival_radius:
+                # Manual mode: the app itself ends the run at the target, as the autopilot does.
+                self.arrived_at = self.ens.t
+                if int(self.ens.get("status")[0]) == RUNNING:
+                    self.ens.set("status", ARRIVED)
+        return self.snapshot()
+
+    def running_status(self) -> bool:
+        return int(self.ens.get("status")[0]) == RUNNING
+
+    @_on_sim_thread
+    def snapshot(self) -> dict:
+        """Everything the page shows of the boat now: state, actuators, wind, status (SI)."""
+        e = self.ens
+        snap = {name: float(v[0]) for name, v in e.snapshot().items() if name not in ("status",)}
+        status = int(e.get("status")[0])
+        w = e.wind_at()[0]
+        snap.update(t=float(e.t), status=STATUS_NAMES.get(status, str(status)), wind_x=float(w[0]),
+                    wind_y=float(w[1]), mode=self.mode, rudder_cmd=self.rudder_cmd if self.mode == "manual"
+                    else snap.get("rudder_cmd", 0.0), sail_cmd=self.sail_cmd if self.mode == "manual"
+                    else snap.get("sail_cmd", 0.0),
+                    autopilot_available=bool(self.pilot and self.pilot.available),
+                    autopilot_note=self.pilot.reason if self.pilot else "", tacks=self.pilot.tacks()
+                    if self.pilot else None)
+        snap["track"] = list(self.track)
+        return snap
+
+    @_on_sim_thread
+    def close(self) -> None:
+        """Drop the engine (its Taichi arrays are freed with it)."""
+        self.ens = None
+        self.pilot = None
+        self.track = []
+
+
+def run_ensemble(sim: SimThread, setup: Setup, n_boats: int, duration: float, mode: str, rudder: float,
+                 sail: float, sample_every: float = 1.0):
+    """A generator for an ensemble of ``n_boats`` boats (wind seeds setup.seed, boat k gets
+    the k-th randoms of that seed), advanced ``sample_every`` seconds per call of next() so the
+    caller can interleave other work; yields progress in [0, 1], and its return value
+    (StopIteration.value) is the result dict: tracks, arrival times, statuses.
+
+    With the engine's autopilot (``set_autopilot``) the boats sail themselves to the target
+    and the engine marks them ARRIVED; without it every boat holds the given rudder and sail
+    (fixed controls) and the first sample inside the arrival circle counts as its arrival.
+    Must be driven on the sim thread.
+    """
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    sim.check()
+    ens = TaichiEnsemble(EnsembleSetup.build(n_boats, setup.boat, setup.wind, seed=setup.seed))
+    pilot = Pilot(ens)
+    autopilot = mode == "autopilot" and pilot.available
+    if autopilot:
+        pilot.engage(True, setup.target, setup.arrival_radius)
+    else:
+        ens.command(rudder=rudder, sail=sail)
+    steps = max(1, int(round(sample_every / ens.dt)))
+    n_samples = int(math.ceil(duration / (steps * ens.dt)))
+    tracks = [[(0.0, 0.0)] for _ in range(n_boats)]
+    arrival = np.full(n_boats, np.nan)
+    tx, ty = setup.target
+    for k in range(n_samples):
+        sim.check()
+        ens.advance(steps)
+        x, y, status = ens.get("x"), ens.get("y"), ens.get("status")
+        if not autopilot:
+            inside = (np.hypot(x - tx, y - ty) <= setup.arrival_radius) & (status == RUNNING)
+            if inside.any():
+                arrival[inside] = ens.t
+                status = status.copy()
+                status[inside] = ARRIVED
+                ens.set("status", status)
+        for i in range(n_boats):
+            if tracks[i][-1] != (float(x[i]), float(y[i])):
+                tracks[i].append((float(x[i]), float(y[i])))
+        if (status != RUNNING).all():
+            break
+        yield (k + 1) / n_samples
+    status = ens.get("status")
+    if autopilot:
+        stop = ens.get("stop_time")
+        arrival = np.where(status == ARRIVED, stop, np.nan)
+    return {
+        "tracks": tracks,
+        "arrival_times": [float(a) for a in arrival if math.isfinite(a)],
+        "status": [STATUS_NAMES.get(int(s), str(int(s))) for s in status],
+        "arrived": [bool(s == ARRIVED) for s in status],
+        "autopilot": autopilot,
+        "t_end": float(ens.t),
+    }
