@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 import tempfile
 from pathlib import Path
 
@@ -109,3 +110,19 @@ def run(args) -> int:
     written = [f"{s}.svg" for s in drawings] + ([f"{s}.png" for s in drawings] if png else [])
     print(f"wrote {', '.join(written)} to {out}")
     return 0
+
+
+def main(argv=None) -> int:
+    """``python -m taichi_sail.views_cli [options]``: the same command without the other subcommands."""
+    import argparse
+
+    from .cli_common import run_command
+
+    parser = argparse.ArgumentParser(prog="taichi-sail")
+    register(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["views", *(sys.argv[1:] if argv is None else argv)])
+    return run_command(args.func, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -172,6 +172,13 @@ class BoatSim:
         import dataclasses
 
         self.setup = dataclasses.replace(self.setup, target=(float(target[0]), float(target[1])))
+        if self.arrived_at is not None and self.mode == "manual":
+            # A boat that reached the old target sails on toward the new one.
+            x, y = float(self.ens.get("x")[0]), float(self.ens.get("y")[0])
+            if math.hypot(x - target[0], y - target[1]) > self.setup.arrival_radius:
+                self.arrived_at = None
+                if int(self.ens.get("status")[0]) == ARRIVED:
+                    self.ens.set("status", RUNNING)
         if self.mode == "autopilot":
             self._apply_mode()
 
