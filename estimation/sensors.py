@@ -210,3 +210,39 @@ def inject_faults(stream: Stream, faults: Faults, seed: int) -> tuple[Stream, di
             held = (ti - 0.3, ki, zi.copy())  # an old reading, delivered late
             counts["out_of_order"] += 1
     return Stream(t, kind, z), counts
+
+
+class SensorSampler:
+    """The same sensors, one instant at a time (for in-process use, e.g. beside the bridge).
+
+    ``sample(k, state, rudder, sail, wind)`` gives the readings of 10 Hz tick k (time
+    k / 10 s) as a list of (t, kind, z), in the order of ``KINDS``.
+    """
+
+    def __init__(self, boat: BoatParams, noise: SensorNoise, seed: int, masthead: bool = True):
+        self.noise = noise
+        self.rng = np.random.default_rng(seed)
+        self.h_mast = masthead_height(boat)
+        self.masthead = masthead
+        self.every = {k: int(round(10.0 / noise.rate(k))) for k in KINDS}
+
+    def sample(self, k: int, state, rudder: float, sail: float, wind) -> list:
+        nz, r = self.noise, self.rng
+        state = np.asarray(state, float)
+        wind = np.asarray(wind, float)
+        t = k / 10.0
+        out = []
+        if k % self.every["gnss"] == 0:
+            out.append((t, "gnss", np.concatenate([state[0:2] + r.normal(0, nz.gnss_pos, 2),
+                                                   state[2:4] + r.normal(0, nz.gnss_vel, 2)])))
+        if k % self.every["compass"] == 0:
+            out.append((t, "compass", np.array([float(wrap(state[4] + r.normal(0, nz.compass)))])))
+        if k % self.every["imu"] == 0:
+            out.append((t, "imu", np.array([state[5] + r.normal(0, nz.gyro), state[7] + r.normal(0, nz.gyro),
+                                            state[6] + r.normal(0, nz.roll)])))
+        if self.masthead and k % self.every["wind"] == 0:
+            speed, angle = masthead_reading(state, wind, self.h_mast)
+            out.append((t, "wind", np.array([abs(speed + r.normal() * float(nz.wind_speed_sigma(speed))),
+                                             float(wrap(angle + r.normal(0, nz.wind_angle)))])))
+        out.append((t, "controls", np.array([rudder, sail], dtype=float)))
+        return out

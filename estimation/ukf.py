@@ -352,8 +352,11 @@ class MastheadUKF(WindUKF):
     wind_idx = (0, 1)
 
     def __init__(self, boat: BoatParams, noise: SensorNoise, w0, w_sigma0: float = 5.0, tuning: Tuning = Tuning(),
-                 t0: float = 0.0, boat_state0=None):
+                 t0: float = 0.0, boat_state0=None, heeled_sensor: bool = True):
         self.tuning = tuning
+        # heeled_sensor False: the reading is the level hull-frame apparent wind (what the
+        # MAVLink bridge publishes), not a masthead vane that heels and sways with the mast
+        self.heeled_sensor = heeled_sensor
         self.h_mast = masthead_height(boat)
         x0 = np.zeros(8)
         x0[0:2] = w0
@@ -374,7 +377,7 @@ class MastheadUKF(WindUKF):
         ax, ay = x[0] - x[2], x[1] - x[3]
         c, s = math.cos(x[4]), math.sin(x[4])
         hx, hy = ax * c + ay * s, -ax * s + ay * c
-        lat = hy * math.cos(x[6]) - self.h_mast * x[7]
+        lat = hy * math.cos(x[6]) - self.h_mast * x[7] if self.heeled_sensor else hy
         return np.array([math.hypot(hx, lat), math.atan2(-lat, -hx)])
 
     def fx_batch(self, sigmas, dt):
