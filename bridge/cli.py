@@ -1,0 +1,150 @@
+"""``taichi-sail bridge``: one simulated sailboat as a MAVLink vehicle (see docs/bridge.md)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from taichi_sail.cli_common import (
+    UsageError,
+    add_boat_options,
+    add_wind_options,
+    boat_from_args,
+    number,
+    wind_from_args,
+)
+
+DEFAULT_LINKS = ("tcpin:127.0.0.1:5760", "udpout:127.0.0.1:14550")
+
+
+def _home(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        values = []
+    if len(values) not in (2, 3):
+        raise argparse.ArgumentTypeError(f"{text!r} is not LAT,LON[,ALT] (degrees, degrees, metres)")
+    return tuple(values) if len(values) == 3 else (values[0], values[1], 584.0)
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "bridge", help="run one boat as a MAVLink 2 vehicle (ArduPilot Rover sailboat) for ground stations",
+        description=__doc__.split("(")[0].strip() + ". Speaks MAVLink 2 over TCP and UDP; "
+        "MAVProxy, QGroundControl and pymavlink scripts see an ArduPilot Rover sailboat.")
+    p.add_argument("--link", action="append", metavar="CONN",
+                   help="pymavlink connection string: tcpin:HOST:PORT, udpin:HOST:PORT or udpout:HOST:PORT; "
+                   "repeatable (default: " + " and ".join(DEFAULT_LINKS) + ")")
+    p.add_argument("--sysid", type=int, default=1, help="MAVLink system id in [1, 255] (default 1)")
+    p.add_argument("--speedup", type=number, default=1.0, help="simulated seconds per wall second in [0.1, 100] "
+                   "(default 1: real time)")
+    p.add_argument("--home", type=_home, default=None, metavar="LAT,LON[,ALT]",
+                   help="where the model's origin lies (default ArduPilot SITL's -35.363261,149.165230,584)")
+    p.add_argument("--seed", type=int, default=0, help="wind randoms seed (default 0)")
+    p.add_argument("--params", metavar="FILE", help="JSON file of parameters, loaded at start and rewritten on "
+                   "every accepted PARAM_SET (its values win over the boat and wind options)")
+    p.add_argument("--gcs-timeout", type=number, default=5.0,
+                   help="GCS heartbeat failsafe timeout, s in [1, 120] (parameter FS_GCS_TIMEOUT; default 5)")
+    p.add_argument("--no-gcs-failsafe", action="store_true", help="start with FS_GCS_ENABLE 0")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing with this 32-byte raw key file")
+    g.add_argument("--signing-passphrase", metavar="TEXT",
+                   help="MAVLink 2 signing with SHA-256(TEXT) as key (as MAVProxy's 'signing setup TEXT')")
+    p.add_argument("--wind-source", choices=("truth", "estimate"), default="truth",
+                   help="what WIND reports: the simulator's true wind or the wind estimator's (default truth)")
+    p.add_argument("--duration", type=number, default=None, help="stop after this many wall seconds")
+    add_boat_options(p)
+    add_wind_options(p)
+    p.set_defaults(func=run)
+
+
+def _signing_key(args) -> bytes | None:
+    from .protocol import signing_key_from_passphrase
+
+    if args.signing_passphrase is not None:
+        if not args.signing_passphrase:
+            raise UsageError("--signing-passphrase: empty; give a passphrase")
+        return signing_key_from_passphrase(args.signing_passphrase)
+    if args.signing_key is not None:
+        try:
+            with open(args.signing_key, "rb") as f:
+                key = f.read()
+        except OSError as exc:
+            raise UsageError(f"--signing-key {args.signing_key!r}: {exc.strerror}") from None
+        if len(key) != 32:
+            raise UsageError(f"--signing-key {args.signing_key!r}: {len(key)} bytes; expected exactly 32 raw bytes")
+        return key
+    return None
+
+
+def run(args) -> int:
+    from taichi_sail.params import check_real
+
+    from . import frames
+    from .links import open_link
+    from .params import BOAT_PARAM_NAMES, WIND_PARAM_NAMES, ParamStore
+
+    if not 1 <= args.sysid <= 255:
+        raise UsageError(f"--sysid {args.sysid}: expected an integer in [1, 255]")
+    speedup = check_real("--speedup", args.speedup, 0.1, 100.0)
+    timeout = check_real("--gcs-timeout", args.gcs_timeout, 1.0, 120.0)
+    if args.duration is not None:
+        check_real("--duration", args.duration, 0.0, 1e9)
+    if args.wind_source == "estimate":
+        raise UsageError("--wind-source estimate: the wind estimator is not available to the bridge yet; "
+                         "use --wind-source truth")
+    home = frames.Home(*(args.home or frames.SITL_HOME))
+    boat, wind = boat_from_args(args), wind_from_args(args)
+    key = _signing_key(args)
+    overrides = {p: getattr(boat, f) for p, f in BOAT_PARAM_NAMES.items()}
+    overrides.update({p: getattr(wind, f) for p, f in WIND_PARAM_NAMES.items()})
+    import math
+
+    overrides["SIM_WIND_DIR_SD"] = math.degrees(wind.dir_std)
+    overrides.update({"FS_GCS_TIMEOUT": timeout, "FS_GCS_ENABLE": 0 if args.no_gcs_failsafe else 1,
+                      "SYSID_THISMAV": args.sysid})
+    store = ParamStore(args.params, overrides=overrides)
+    for name, value in store.loaded_from_file.items():
+        if name in overrides and abs(overrides[name] - value) > 1e-12 and name != "SYSID_THISMAV":
+            print(f"taichi-sail bridge: {name} {value:g} from {args.params} (the command line's "
+                  f"{overrides[name]:g} is not used)", file=sys.stderr)
+
+    from taichi_sail import runtime
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    from .protocol import Protocol
+    from .server import Server
+    from .vehicle import Vehicle
+
+    runtime.init("cpu", "f64")
+    vehicle = Vehicle(store, home, args.seed, TaichiEnsemble, sysid=args.sysid)
+    protocol = Protocol(vehicle, sysid=args.sysid, signing_key=key, wind_source=args.wind_source)
+    links = []
+    try:
+        for text in args.link or DEFAULT_LINKS:
+            links.append(open_link(text, protocol))
+        log = protocol.log
+        for link in links:
+            log(f"link {link.describe()}")
+        log(f"sysid {args.sysid}, home {home.lat_deg:.6f},{home.lon_deg:.6f},{home.alt_m:g}, speedup {speedup:g}, "
+            f"autopilot: {vehicle.pilot.name}")
+        log("MAVLink signing on: unsigned and wrongly signed messages are rejected" if key else
+            "MAVLink signing is OFF: any client on these links can command the boat")
+        import time
+
+        vehicle.step_to(vehicle.ens.dt, time.monotonic())  # compiles the kernel before the clock starts
+        server = Server(protocol, links, speedup=speedup)
+        log("ready")
+        stats = server.run(args.duration)
+        c = protocol.counters
+        sim = vehicle.boot_time()
+        log(f"stopped after {stats['wall_s']:.1f} s wall, {sim:.1f} s simulated "
+            f"({sim / max(stats['wall_s'], 1e-9):.3f}x), {stats['late_ticks']} late ticks of {stats['ticks']}, "
+            f"{stats['dropped_sim_s']:.2f} s of simulation dropped; messages {c['messages']}, bad data "
+            f"{c['bad_data']}, rejected unsigned {c['unsigned_rejected']}, badly signed {c['badsig_rejected']}, "
+            f"other systems {c['other_system']}, param lists coalesced {c['param_list_coalesced']}")
+    finally:
+        for link in links:
+            link.close()
+    return 0
