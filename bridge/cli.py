@@ -91,9 +91,16 @@ def run(args) -> int:
     timeout = check_real("--gcs-timeout", args.gcs_timeout, 1.0, 120.0)
     if args.duration is not None:
         check_real("--duration", args.duration, 0.0, 1e9)
+    make_estimator = None
     if args.wind_source == "estimate":
-        raise UsageError("--wind-source estimate: the wind estimator is not available to the bridge yet; "
-                         "use --wind-source truth")
+        try:
+            from estimation.live import WindEstimatorService
+        except ImportError as exc:
+            raise UsageError(f"--wind-source estimate: the wind estimator is not available ({exc}); "
+                             "use --wind-source truth") from None
+
+        def make_estimator(boat, seed):
+            return WindEstimatorService(boat, seed=seed)
     home = frames.Home(*(args.home or frames.SITL_HOME))
     boat, wind = boat_from_args(args), wind_from_args(args)
     key = _signing_key(args)
@@ -118,8 +125,8 @@ def run(args) -> int:
     from .vehicle import Vehicle
 
     runtime.init("cpu", "f64")
-    vehicle = Vehicle(store, home, args.seed, TaichiEnsemble, sysid=args.sysid)
-    protocol = Protocol(vehicle, sysid=args.sysid, signing_key=key, wind_source=args.wind_source)
+    vehicle = Vehicle(store, home, args.seed, TaichiEnsemble, sysid=args.sysid, make_estimator=make_estimator)
+    protocol = Protocol(vehicle, sysid=args.sysid, signing_key=key)
     links = []
     try:
         for text in args.link or DEFAULT_LINKS:
@@ -128,7 +135,7 @@ def run(args) -> int:
         for link in links:
             log(f"link {link.describe()}")
         log(f"sysid {args.sysid}, home {home.lat_deg:.6f},{home.lon_deg:.6f},{home.alt_m:g}, speedup {speedup:g}, "
-            f"autopilot: {vehicle.pilot.name}")
+            f"autopilot: {vehicle.pilot.name}, wind source: {args.wind_source}")
         log("MAVLink signing on: unsigned and wrongly signed messages are rejected" if key else
             "MAVLink signing is OFF: any client on these links can command the boat")
         import time

@@ -151,12 +151,10 @@ class Peer:
 
 
 class Protocol:
-    def __init__(self, vehicle: Vehicle, sysid: int = 1, signing_key: bytes | None = None, wind_source="truth",
-                 log=None):
+    def __init__(self, vehicle: Vehicle, sysid: int = 1, signing_key: bytes | None = None, log=None):
         self.vehicle = vehicle
         self.sysid = sysid
         self.key = signing_key
-        self.wind_source = wind_source
         self.peers: list[Peer] = []
         self.enc = mavlink.MAVLink(None, sysid, COMPONENT_ID)
         self.link_ids = 0
@@ -561,8 +559,10 @@ class Protocol:
         if name == "VFR_HUD":
             return e.vfr_hud_encode(app_speed, speed, int(round(heading_deg)) % 360, 0, v.home.alt_m, 0.0)
         if name == "WIND":
-            wx, wy = self.wind_vector()
-            return e.wind_encode(frames.wind_from_deg(wx, wy), math.hypot(wx, wy), 0.0)
+            w = v.wind_reported()
+            if w is None:  # the estimator has no estimate yet
+                return e.wind_encode(0.0, 0.0, 0.0)
+            return e.wind_encode(frames.wind_from_deg(*w), math.hypot(*w), 0.0)
         if name == "SYS_STATUS":
             return e.sys_status_encode(SENSORS, SENSORS, SENSORS, 0, 65535, -1, -1, 0, 0, 0, 0, 0, 0)
         if name == "SYSTEM_TIME":
@@ -609,10 +609,6 @@ class Protocol:
         ms = self.time_boot_ms()
         return [self.enc.named_value_float_encode(ms, b"AppWndSpd", app_speed),
                 self.enc.named_value_float_encode(ms, b"AppWndDir", math.degrees(app_angle))]
-
-    def wind_vector(self) -> tuple[float, float]:
-        s = self.vehicle.snap
-        return s["wind_x"], s["wind_y"]
 
     def send_named(self, peer, name: str) -> None:
         if name == "NAMED_VALUE_FLOAT":

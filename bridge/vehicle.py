@@ -79,7 +79,8 @@ class Vehicle:
     make_engine : callable(EnsembleSetup) -> Ensemble (the Taichi engine in the bridge)
     """
 
-    def __init__(self, params: ParamStore, home: frames.Home, seed: int, make_engine, sysid: int = 1):
+    def __init__(self, params: ParamStore, home: frames.Home, seed: int, make_engine, sysid: int = 1,
+                 make_estimator=None):
         self.params = params
         self.home = home
         self.seed = seed
@@ -99,6 +100,7 @@ class Vehicle:
         self.reached: list[int] = []  # mission seqs reached since last drained (MISSION_ITEM_REACHED)
         self.gcs_last_seen: float | None = None
         self.reset_count = 0
+        self.make_estimator = make_estimator
         self.rebuild()
 
     # --- simulation ---------------------------------------------------------------------
@@ -112,6 +114,7 @@ class Vehicle:
         self.pilot = make_pilot(self.ens)
         self._pilot_target = None
         self._last_cmd = (None, None)
+        self.estimator = self.make_estimator(self.params.boat(), self.seed) if self.make_estimator else None
         self.snap = self._read()
         self.reset_count += 1
 
@@ -147,6 +150,10 @@ class Vehicle:
             self.ens.advance(n)
             done += n
             self.snap = self._read()
+            if self.estimator is not None:
+                s = self.snap
+                state = np.array([s[k] for k in ("x", "y", "vx", "vy", "alpha", "alpha_dot", "beta", "beta_dot")])
+                self.estimator.update(s["t"], state, s["rudder"], s["sail"], np.array([s["wind_x"], s["wind_y"]]))
             self._check_progress()
         return done
 
@@ -157,6 +164,12 @@ class Vehicle:
         if status == NONFINITE:
             return "numerically lost (non-finite state)"
         return None
+
+    def wind_reported(self) -> tuple[float, float] | None:
+        """The wind WIND reports (world m/s): the estimator's when there is one, else the truth."""
+        if self.estimator is not None:
+            return self.estimator.wind_vector()
+        return self.snap["wind_x"], self.snap["wind_y"]
 
     # --- actuators ----------------------------------------------------------------------
     def rc_input(self, channel: int, now: float) -> float | None:
