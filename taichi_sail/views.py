@@ -9,8 +9,8 @@ two layers, so tests can check the geometry without parsing pictures:
 2. ``side_view``, ``front_view``, ``top_view`` (and ``fan_view``, ``histogram_view``) map them
    to pixels at one uniform scale (both axes alike, so the drawing is to scale) and write SVG.
    The root element carries ``data-scale`` (px per metre) and ``data-x0``/``data-y0`` (the
-   view coordinates, m, of pixel (0, 0)); each part has an ``id`` and carries its metre
-   coordinates again in ``data-m``.
+   view coordinates, m, of pixel (0, 0)); each part is named by ``data-part`` (not ``id``: a
+   page shows several views at once) and carries its metre coordinates again in ``data-m``.
 
 Frames (model-decisions.md):
 - side view: hull frame seen from starboard, X forward (bow to the right), Z up from the
@@ -337,7 +337,7 @@ class Canvas:
         dash = ' stroke-dasharray="4 3"' if st.get("dash") else ""
         opacity = f' opacity="{st["opacity"]}"' if "opacity" in st else ""
         data = html.escape(";".join(f"{_mfmt(a)},{_mfmt(b)}" for a, b in s.points))
-        ident = f'id="{id_prefix}{name}" data-m="{data}"'
+        ident = f'data-part="{id_prefix}{name}" data-m="{data}"'
         if s.kind == "polygon" and "rounded" in st:
             (u0, v0), (u1, v1) = self.px(*s.points[0]), self.px(*s.points[2])
             rr = st["rounded"] * self.scale
@@ -364,7 +364,7 @@ class Canvas:
 
     def text(self, u: float, v: float, text: str, size: float = 12, anchor: str = "start", ident: str = "",
              color: str = COLORS["text"]) -> None:
-        ident = f' id="{ident}"' if ident else ""
+        ident = f' data-part="{ident}"' if ident else ""
         self.add(f'<text{ident} x="{_fmt(u)}" y="{_fmt(v)}" font-size="{size}" text-anchor="{anchor}" '
                  f'fill="{color}">{html.escape(text)}</text>')
 
@@ -375,7 +375,7 @@ class Canvas:
         length = max(m * k for m in (1, 2, 5) if m * k <= target_m)
         lpx = length * self.scale
         label = f"{length:g} m"
-        self.add(f'<g id="scale_bar" data-length-m="{length:g}" data-length-px="{_fmt(lpx)}">'
+        self.add(f'<g data-part="scale_bar" data-length-m="{length:g}" data-length-px="{_fmt(lpx)}">'
                  f'<line x1="{_fmt(u)}" y1="{_fmt(v)}" x2="{_fmt(u + lpx)}" y2="{_fmt(v)}" stroke="#222" '
                  f'stroke-width="2"/><line x1="{_fmt(u)}" y1="{_fmt(v - 4)}" x2="{_fmt(u)}" y2="{_fmt(v + 4)}" '
                  f'stroke="#222"/><line x1="{_fmt(u + lpx)}" y1="{_fmt(v - 4)}" x2="{_fmt(u + lpx)}" '
@@ -410,14 +410,14 @@ def envelope(view: str) -> tuple[float, float, float, float]:
 def _water(c: Canvas, xmin: float, xmax: float, depth: float) -> None:
     u0, v0 = c.px(xmin, 0.0)
     u1, v1 = c.px(xmax, -depth)
-    c.add(f'<rect id="water" x="{_fmt(u0)}" y="{_fmt(v0)}" width="{_fmt(u1 - u0)}" height="{_fmt(v1 - v0)}" '
-          f'fill="{COLORS["water"]}" opacity="0.28"/>')
+    c.add(f'<rect data-part="water" x="{_fmt(u0)}" y="{_fmt(v0)}" width="{_fmt(u1 - u0)}" '
+          f'height="{_fmt(v1 - v0)}" fill="{COLORS["water"]}" opacity="0.28"/>')
 
 
 def _waterline(c: Canvas) -> None:
     u0, v = c.px(c.x0, 0.0)
-    c.add(f'<line id="waterline" x1="0" y1="{_fmt(v)}" x2="{c.width}" y2="{_fmt(v)}" stroke="{COLORS["water"]}" '
-          f'stroke-width="1.5"/>')
+    c.add(f'<line data-part="waterline" x1="0" y1="{_fmt(v)}" x2="{c.width}" y2="{_fmt(v)}" '
+          f'stroke="{COLORS["water"]}" stroke-width="1.5"/>')
 
 
 def side_view(p: BoatParams, width: int = 640, height: int = 440, fixed_frame: bool = False) -> str:
@@ -476,7 +476,8 @@ def _arrow(u: float, v: float, dx: float, dy: float, length: float, color: str, 
     bu, bv = u1 - 9 * dx, v1 - 9 * dy
     head = [(u1, v1), (bu + 4.5 * hx, bv + 4.5 * hy), (bu - 4.5 * hx, bv - 4.5 * hy)]
     pts = " ".join(f"{_fmt(a)},{_fmt(b)}" for a, b in head)
-    return (f'<g id="{ident}"><line x1="{_fmt(u)}" y1="{_fmt(v)}" x2="{_fmt(u1 - 6 * dx)}" y2="{_fmt(v1 - 6 * dy)}" '
+    return (f'<g data-part="{ident}"><line x1="{_fmt(u)}" y1="{_fmt(v)}" x2="{_fmt(u1 - 6 * dx)}" '
+            f'y2="{_fmt(v1 - 6 * dy)}" '
             f'stroke="{color}" stroke-width="2.5"/><polygon points="{pts}" fill="{color}"/>'
             f'<text x="{_fmt(u)}" y="{_fmt(v + 26)}" font-size="11" text-anchor="middle" fill="{color}">'
             f'{html.escape(label)}</text></g>')
@@ -518,16 +519,16 @@ def top_view(p: BoatParams, state: Mapping[str, float] | None = None, target: tu
     if bounds is None:
         bounds = top_bounds(p, state, target, track, arrival_radius)
     c = Canvas.fit(width, height, bounds, margin=16, title="top view")
-    c.add('<rect id="sea" x="0" y="0" width="100%" height="100%" fill="#eaf3fb"/>')
+    c.add('<rect data-part="sea" x="0" y="0" width="100%" height="100%" fill="#eaf3fb"/>')
     _grid(c)
     u, v = c.px(0.0, 0.0)
-    c.add(f'<circle id="start" cx="{_fmt(u)}" cy="{_fmt(v)}" r="3" fill="#666"/>')
+    c.add(f'<circle data-part="start" cx="{_fmt(u)}" cy="{_fmt(v)}" r="3" fill="#666"/>')
     for name in ("target", "track"):
         if name in shapes:
             c.shape(name, shapes[name])
     if target is not None:
         u, v = c.px(*target)
-        c.add(f'<g id="target_mark"><line x1="{_fmt(u - 6)}" y1="{_fmt(v)}" x2="{_fmt(u + 6)}" y2="{_fmt(v)}" '
+        c.add(f'<g data-part="target_mark"><line x1="{_fmt(u - 6)}" y1="{_fmt(v)}" x2="{_fmt(u + 6)}" y2="{_fmt(v)}" '
               f'stroke="{COLORS["target"]}" stroke-width="2"/><line x1="{_fmt(u)}" y1="{_fmt(v - 6)}" '
               f'x2="{_fmt(u)}" y2="{_fmt(v + 6)}" stroke="{COLORS["target"]}" stroke-width="2"/></g>')
     boat_names = ("hull", "rudder", "sail", "boom", "mast", "mast_top")
@@ -560,7 +561,8 @@ def _grid(c: Canvas) -> None:
         _, v = c.px(0.0, b)
         parts.append(f'<line x1="0" y1="{_fmt(v)}" x2="{c.width}" y2="{_fmt(v)}"/>')
         b -= step
-    c.add(f'<g id="grid" data-step-m="{step:g}" stroke="{COLORS["grid"]}" stroke-width="1">{"".join(parts)}</g>')
+    c.add(f'<g data-part="grid" data-step-m="{step:g}" stroke="{COLORS["grid"]}" stroke-width="1">'
+          f'{"".join(parts)}</g>')
 
 
 def _detail_inset(c: Canvas, p: BoatParams, state: Mapping[str, float], width: int, height: int) -> None:
@@ -573,7 +575,7 @@ def _detail_inset(c: Canvas, p: BoatParams, state: Mapping[str, float], width: i
     for name in ("hull", "rudder", "sail", "boom", "mast", "mast_top"):
         inner.shape(name, geo[name], id_prefix="detail_")
     ox, oy = 10, height - size - 30
-    c.add(f'<g id="detail" data-scale="{_mfmt(inner.scale)}" transform="translate({ox},{oy})">'
+    c.add(f'<g data-part="detail" data-scale="{_mfmt(inner.scale)}" transform="translate({ox},{oy})">'
           f'<rect x="0" y="0" width="{size}" height="{size}" fill="#f6fafd" stroke="#9ab" rx="4"/>'
           + "".join(inner.items)
           + f'<text x="4" y="{size - 5}" font-size="10" fill="#456">boat x{inner.scale / c.scale:.0f}</text></g>')
@@ -609,7 +611,7 @@ def fan_view(tracks: Sequence[Sequence[tuple[float, float]]], target: tuple[floa
                                         style={"stroke": COLORS["target"] if ok else COLORS["track"],
                                                "opacity": 0.55}))
     u, v = c.px(0.0, 0.0)
-    c.add(f'<circle id="start" cx="{_fmt(u)}" cy="{_fmt(v)}" r="3" fill="#333"/>')
+    c.add(f'<circle data-part="start" cx="{_fmt(u)}" cy="{_fmt(v)}" r="3" fill="#333"/>')
     c.scale_bar(width - 140, height - 14)
     if label:
         c.text(10, 18, label, size=12, ident="label")

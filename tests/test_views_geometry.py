@@ -22,7 +22,7 @@ def parse(svg: str):
 
 
 def element(root, ident):
-    found = root.find(f".//*[@id='{ident}']")
+    found = root.find(f".//*[@data-part='{ident}']")
     assert found is not None, f"no element {ident!r}"
     return found
 
@@ -252,6 +252,6 @@ def test_histogram_counts_every_arrival_once():
 def test_fan_view_draws_one_track_per_boat():
     tracks = [[(0.0, 0.0), (k, -10.0 - k)] for k in range(6)]
     root = ET.fromstring(views.fan_view(tracks, (0.0, -50.0), arrived=[True] + [False] * 5))
-    lines = [el for el in root.iter() if (el.get("id") or "").startswith("track_")]
+    lines = [el for el in root.iter() if (el.get("data-part") or "").startswith("track_")]
     assert len(lines) == 6 and root.get("data-tracks") == "6"
     assert lines[0].get("stroke") == views.COLORS["target"] and lines[1].get("stroke") == views.COLORS["track"]
