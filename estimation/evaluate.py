@@ -232,10 +232,10 @@ def _row(suite, scenario, estimator, runs, cfg) -> dict:
 
 
 def _sum_health(hs):
-    out = {"cholesky_repairs": 0, "resets": 0, "skipped": {}}
+    out = {"cholesky_repairs": 0, "resets": 0, "gate_reopened": 0, "skipped": {}}
     for h in hs:
-        out["cholesky_repairs"] += h["cholesky_repairs"]
-        out["resets"] += h["resets"]
+        for k in ("cholesky_repairs", "resets", "gate_reopened"):
+            out[k] += h[k]
         for k, v in h["skipped"].items():
             out["skipped"][k] = out["skipped"].get(k, 0) + v
     return out

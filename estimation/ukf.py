@@ -129,10 +129,11 @@ class Health:
     gaps: dict = field(default_factory=lambda: {k: 0 for k in KINDS})
     cholesky_repairs: int = 0
     resets: int = 0
+    gate_reopened: int = 0
 
     def as_dict(self) -> dict:
         return {"accepted": dict(self.accepted), "skipped": dict(self.skipped), "gaps": dict(self.gaps),
-                "cholesky_repairs": self.cholesky_repairs, "resets": self.resets}
+                "cholesky_repairs": self.cholesky_repairs, "resets": self.resets, "gate_reopened": self.gate_reopened}
 
 
 @dataclass
@@ -166,6 +167,10 @@ class WindUKF:
     max_dt = 0.1
     gate_prob = 0.99999
     """Readings whose NIS exceeds this chi-square quantile are skipped as outliers."""
+    reopen_after = 10
+    """After this many outliers in a row from one sensor the filter, not the sensor, is taken
+    to be wrong: the wind covariance goes back to its start value and the next reading is
+    used ungated (a gate alone can lock a filter out of the data that would correct it)."""
 
     def __init__(self, boat: BoatParams, noise: SensorNoise, x0: np.ndarray, P0: np.ndarray, t0: float = 0.0,
                  alpha: float = 0.5, beta: float = 2.0, kappa: float = 0.0):
@@ -183,9 +188,18 @@ class WindUKF:
         self.last_time = {k: -math.inf for k in KINDS}
         self.nis: dict[str, list] = {k: [] for k in KINDS}
         self.controls = np.array([0.0, math.pi / 4.0])
+        self.consecutive_outliers = {k: 0 for k in KINDS}
+        i = list(self.wind_idx)
+        self.P_wind0 = self.ukf.P[np.ix_(i, i)].copy()
 
     # --- to be provided ---
     measurements: dict = {}
+    q_wind_default = 0.02
+
+    @property
+    def q_wind(self) -> float:
+        q = getattr(self, "tuning", None)
+        return self.q_wind_default if q is None or q.q_wind is None else q.q_wind
 
     def fx_batch(self, sigmas, dt):
         raise NotImplementedError
@@ -282,9 +296,23 @@ class WindUKF:
             return False
         self.nis[kind].append((self.t, nis))
         if nis > chi2.ppf(self.gate_prob, len(z)):
-            self.health.skipped["outlier"] += 1
+            self.consecutive_outliers[kind] += 1
             u.x, u.P = x_old, p_old
-            return False
+            if self.consecutive_outliers[kind] <= self.reopen_after:
+                self.health.skipped["outlier"] += 1
+                return False
+            self.health.gate_reopened += 1
+            self.consecutive_outliers[kind] = 0
+            i = list(self.wind_idx)
+            u.P[np.ix_(i, i)] = np.maximum(u.P[np.ix_(i, i)], self.P_wind0)
+            u.sigmas_f = u.points_fn.sigma_points(u.x, u.P)
+            try:
+                u.update(z, R=R, hx=m.hx)
+            except (LinAlgError, ValueError, FloatingPointError):
+                self.health.skipped["update_failed"] += 1
+                self._reset(x_old, p_old, inflate=1.0)
+                return False
+        self.consecutive_outliers[kind] = 0
         self._tidy()
         return True
 
@@ -329,13 +357,14 @@ def _cv_block(q: float, dt: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Tuning:
-    """Process noise spectral densities: wind random walk (m^2/s^3), boat acceleration
-    (m^2/s^5 per axis), yaw and roll angular acceleration (rad^2/s^3)."""
+    """Process noise spectral densities: wind random walk (m^2/s^3; None: the estimator's
+    own default), boat acceleration (m^2/s^3 per axis), yaw and roll angular acceleration
+    (rad^2/s^3), and the dynamics model's velocity and rate errors."""
 
-    q_wind: float = 0.05
-    q_accel: float = 0.5
-    q_yaw: float = 0.05
-    q_roll: float = 0.5
+    q_wind: float | None = None
+    q_accel: float = 0.2
+    q_yaw: float = 0.02
+    q_roll: float = 0.2
     q_model_vel: float = 1e-4
     q_model_rate: float = 1e-5
 
@@ -350,6 +379,9 @@ class MastheadUKF(WindUKF):
     dim_x = 8
     angle_idx = (4,)
     wind_idx = (0, 1)
+    q_wind_default = 0.015
+    """Chosen so that the wind NEES averages about its 2 degrees of freedom (0.01 gave 2.4,
+    0.02 gave 1.4 on close-hauled runs in wind 8/1/0.2)."""
 
     def __init__(self, boat: BoatParams, noise: SensorNoise, w0, w_sigma0: float = 5.0, tuning: Tuning = Tuning(),
                  t0: float = 0.0, boat_state0=None, heeled_sensor: bool = True):
@@ -389,7 +421,7 @@ class MastheadUKF(WindUKF):
     def Q(self, dt):
         tu = self.tuning
         q = np.zeros((8, 8))
-        q[0, 0] = q[1, 1] = tu.q_wind * dt
+        q[0, 0] = q[1, 1] = self.q_wind * dt
         q[2, 2] = q[3, 3] = tu.q_accel * dt
         q[4:6, 4:6] = _cv_block(tu.q_yaw, dt)
         q[6:8, 6:8] = _cv_block(tu.q_roll, dt)
@@ -408,6 +440,8 @@ class DynamicsUKF(WindUKF):
     dim_x = 10
     angle_idx = (4,)
     wind_idx = (8, 9)
+    q_wind_default = 0.04
+    """Chosen as for MastheadUKF (0.02 gave NEES 2.6, 0.05 gave 1.2)."""
 
     def __init__(self, boat: BoatParams, noise: SensorNoise, w0, w_sigma0: float = 5.0, tuning: Tuning = Tuning(),
                  t0: float = 0.0, boat_state0=None, substep: float = 0.05):
@@ -457,7 +491,7 @@ class DynamicsUKF(WindUKF):
         q[2, 2] = q[3, 3] = tu.q_model_vel * dt
         q[5, 5] = q[7, 7] = tu.q_model_rate * dt
         q[4, 4] = q[6, 6] = tu.q_model_rate * dt**3 / 3.0
-        q[8, 8] = q[9, 9] = tu.q_wind * dt
+        q[8, 8] = q[9, 9] = self.q_wind * dt
         return q
 
 
