@@ -1,0 +1,400 @@
+"""``taichi-sail bench``: boat-steps per second of the Taichi engine against the NumPy engine.
+
+Every measurement runs in a worker process of its own (``python -m taichi_sail.bench --worker
+SPEC``): Taichi's precision is fixed when its runtime starts, so f64 and f32 each need a fresh
+process, and the host-memory measurement needs a process with nothing else in it.
+
+Method, per engine, precision and ensemble size N:
+- the kernel is compiled by a first launch on a tiny ensemble, timed and reported apart (the
+  worker points Taichi's offline cache at an empty folder, so this is a real compile unless
+  ``--warm-cache``);
+- a calibration launch picks the number of steps K per repeat so that a repeat takes about
+  ``--seconds``; one untimed warm-up launch of K steps follows;
+- each of ``--repeats`` repeats times one ``advance(K)`` followed by ``ti.sync()``; the median
+  gives boat-steps/s = N K / median seconds.
+
+The host-memory line builds a 1,000,000-boat f64 Taichi ensemble (set-up, randoms and engine
+arrays) and advances it one step, and reports the growth of the resident set over the process
+after initialisation and compilation, and the peak.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+from .cli_common import UsageError, integer, number
+
+DEFAULT_SIZES = (1_000, 10_000, 100_000)
+MEMORY_BOATS = 1_000_000
+TAICHI_MIN_STEPS = 128
+"""Fewest steps per timed Taichi launch (two wind resync periods)."""
+MEMORY_LIMIT_BYTES = 2 * 1024**3
+"""Issue 2: one million f64 boats fit in under 2 GB of host memory."""
+
+
+# --- command line ----------------------------------------------------------------------
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="boat-steps/s of the Taichi engine against the NumPy engine",
+                       description="Measure boat-steps per second of the Taichi and NumPy engines at several "
+                                   "ensemble sizes, in f64 and f32; print a table and write bench.json.")
+    p.add_argument("--arch", choices=("cpu", "cuda", "vulkan"), default="cpu", help="Taichi backend (default cpu)")
+    p.add_argument("--fallback-to-cpu", action="store_true", help="use the CPU when --arch is absent")
+    p.add_argument("--sizes", type=sizes_type, default=DEFAULT_SIZES,
+                   help="comma-separated ensemble sizes (default 1000,10000,100000)")
+    p.add_argument("--precisions", type=precisions_type, default=("f64", "f32"),
+                   help="comma-separated Taichi precisions (default f64,f32)")
+    p.add_argument("--repeats", type=integer, default=5, help="timed repeats per measurement; median (default 5)")
+    p.add_argument("--seconds", type=number, default=0.5, help="target wall time of one repeat, s (default 0.5)")
+    p.add_argument("--numpy-max", type=integer, default=None,
+                   help="skip the NumPy engine above this ensemble size (default: measure every size)")
+    p.add_argument("--memory-boats", type=integer, default=MEMORY_BOATS,
+                   help="boats for the host-memory measurement, 0 to skip (default 1000000)")
+    p.add_argument("--warm-cache", action="store_true",
+                   help="let Taichi use its normal offline cache (compile time is then a cache load)")
+    p.add_argument("--quick", action="store_true",
+                   help="smoke test: sizes 100,1000, 2 repeats of ~0.05 s, 20,000 boats for memory")
+    p.add_argument("--out", metavar="DIR", default=None, help="write DIR/bench.json (default: print only)")
+    p.set_defaults(func=run)
+
+
+def sizes_type(text: str) -> tuple[int, ...]:
+    try:
+        sizes = tuple(int(s) for s in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of integers") from None
+    if not sizes or any(n < 1 or n > 10**8 for n in sizes):
+        raise argparse.ArgumentTypeError(f"{text!r}: each size must be an integer in [1, 100000000]")
+    return sizes
+
+
+def precisions_type(text: str) -> tuple[str, ...]:
+    precisions = tuple(p.strip() for p in text.split(","))
+    if not precisions or any(p not in ("f64", "f32") for p in precisions):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a comma-separated list of f64, f32")
+    return precisions
+
+
+def run(args) -> int:
+    if args.quick:
+        args.sizes, args.repeats, args.seconds = (100, 1000), 2, 0.05
+        args.memory_boats = min(args.memory_boats, 20_000)
+    if not 1 <= args.repeats <= 1000:
+        raise UsageError(f"--repeats: {args.repeats} is not accepted; expected an integer in [1, 1000]")
+    if not (math.isfinite(args.seconds) and 0.001 <= args.seconds <= 60):
+        raise UsageError(f"--seconds: {args.seconds} is not accepted; expected a number in [0.001, 60]")
+    if not 0 <= args.memory_boats <= 10**8:
+        raise UsageError(f"--memory-boats: {args.memory_boats} is not accepted; expected an integer in [0, 1e8]")
+    out_dir = None
+    if args.out is not None:
+        from .io_util import prepare_out_dir
+
+        out_dir = prepare_out_dir(args.out)
+
+    common = {"sizes": list(args.sizes), "repeats": args.repeats, "seconds": args.seconds,
+              "warm_cache": args.warm_cache}
+    rows, compile_rows, errors = [], [], []
+
+    def attempt(spec):
+        # a worker that crashes is reported beside the rows that did get measured
+        try:
+            return run_worker(spec)
+        except WorkerFailed as exc:
+            errors.append(str(exc))
+            return None
+
+    for precision in args.precisions:
+        res = attempt({"kind": "taichi", "arch": args.arch, "precision": precision,
+                       "fallback_to_cpu": args.fallback_to_cpu, **common})
+        if res:
+            rows += res["rows"]
+            compile_rows.append(res["compile"])
+    numpy_sizes = [n for n in args.sizes if args.numpy_max is None or n <= args.numpy_max]
+    if numpy_sizes:
+        res = attempt({"kind": "numpy", **common, "sizes": numpy_sizes})
+        if res:
+            rows += res["rows"]
+    memory = None
+    if args.memory_boats:
+        memory = attempt({"kind": "memory", "arch": args.arch, "fallback_to_cpu": args.fallback_to_cpu,
+                          "n_boats": args.memory_boats, "warm_cache": args.warm_cache})
+    result = {
+        "machine": machine_info(),
+        "settings": {"arch": args.arch, "sizes": list(args.sizes), "precisions": list(args.precisions),
+                     "repeats": args.repeats, "seconds_per_repeat": args.seconds, "warm_cache": args.warm_cache},
+        "rows": rows,
+        "compile": compile_rows,
+        "memory": memory,
+        "errors": errors,
+    }
+    print(format_table(result))
+    if out_dir is not None:
+        from .io_util import atomic_text
+
+        with atomic_text(out_dir / "bench.json") as fh:
+            json.dump(result, fh, indent=2)
+            fh.write("\n")
+        print(f"wrote {out_dir / 'bench.json'}")
+    for e in errors:
+        print(f"taichi-sail: bench: {e}", file=sys.stderr)
+    return 1 if errors else 0
+
+
+def machine_info() -> dict:
+    import numpy as np
+
+    info = {"platform": platform.platform(), "python": platform.python_version(), "cpu_count": os.cpu_count(),
+            "numpy": np.__version__, "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    try:
+        from importlib.metadata import version
+
+        info["taichi"] = version("taichi")
+    except Exception:  # noqa: BLE001 - informative only
+        pass
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    info["cpu"] = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return info
+
+
+class WorkerFailed(RuntimeError):
+    """A measurement process crashed (its stderr is in the message)."""
+
+
+def run_worker(spec: dict) -> dict:
+    """Run one measurement in a fresh process; its last stdout line is a JSON object."""
+    cmd = [sys.executable, "-m", "taichi_sail.bench", "--worker", json.dumps(spec)]
+    env = dict(os.environ, ENABLE_TAICHI_HEADER_PRINT="0")
+    with tempfile.TemporaryDirectory(prefix="taichi-sail-bench-cache-") as cache:
+        if not spec.get("warm_cache"):
+            env["TI_OFFLINE_CACHE_FILE_PATH"] = cache  # an empty cache: the compile is a real compile
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    lines = proc.stdout.strip().splitlines()
+    try:
+        result = json.loads(lines[-1])
+    except (IndexError, json.JSONDecodeError):
+        raise WorkerFailed(f"worker {spec['kind']} {spec.get('precision', '')} failed "
+                           f"(exit {proc.returncode}):\n{proc.stderr[-4000:]}") from None
+    if "error" in result:
+        raise UsageError(result["error"])
+    return result
+
+
+# --- table -------------------------------------------------------------------------------
+
+def _fmt_rate(x) -> str:
+    return "-" if x is None else f"{x:,.0f}"
+
+
+def format_table(result: dict) -> str:
+    rows = result["rows"]
+    by = {(r["engine"], r["precision"], r["n_boats"]): r for r in rows}
+    numpy_rate = {n: r["boat_steps_per_s"] for (e, _, n), r in by.items() if e == "numpy"}
+    m = result["machine"]
+    lines = [f"taichi-sail bench: arch {result['settings']['arch']}, {m.get('cpu', '?')} ({m['cpu_count']} cores), "
+             f"taichi {m.get('taichi', '?')}, numpy {m['numpy']}; median of {result['settings']['repeats']} repeats",
+             "",
+             f"{'N boats':>9}  {'precision':>9}  {'Taichi boat-steps/s':>20}  {'NumPy boat-steps/s':>19}  "
+             f"{'Taichi/NumPy':>12}  {'steps/repeat':>12}"]
+    order = {p: i for i, p in enumerate(result["settings"]["precisions"])}
+    engines = sorted({(r["engine"], r["precision"]) for r in rows if r["engine"] != "numpy"},
+                     key=lambda e: (e[0] != "taichi", e[0], order.get(e[1], 9)))
+    for engine, precision in engines:
+        for n in result["settings"]["sizes"]:
+            r = by.get((engine, precision, n))
+            if r is None:
+                continue
+            base = numpy_rate.get(n)
+            ratio = f"{r['boat_steps_per_s'] / base:.1f}x" if base else "-"
+            label = precision if engine == "taichi" else f"{precision} {engine}"
+            lines.append(f"{n:>9,}  {label:>9}  {_fmt_rate(r['boat_steps_per_s']):>20}  {_fmt_rate(base):>19}  "
+                         f"{ratio:>12}  {r['steps']:>12,}")
+    lines.append("")
+    lines.append("NumPy is float64 only; its column repeats on the f32 rows for the ratio.")
+    for c in result["compile"]:
+        kind = "cache load" if result["settings"]["warm_cache"] else "compile, empty offline cache"
+        lines.append(f"Taichi {c['precision']} first launch ({kind}): {c['compile_s']:.2f} s "
+                     f"(runtime init {c['init_s']:.2f} s)")
+    for e in result.get("errors", []):
+        lines.append("FAILED: " + e.splitlines()[0])
+    mem = result.get("memory")
+    if mem:
+        growth = mem["peak_growth_bytes"] if mem["peak_growth_bytes"] is not None else mem["rss_growth_bytes"]
+        verdict = "under" if growth < MEMORY_LIMIT_BYTES else "OVER"
+        peak = "?" if mem["peak_growth_bytes"] is None else f"{mem['peak_growth_bytes'] / 2**20:,.0f}"
+        lines.append(f"Host memory, {mem['n_boats']:,} boats f64: resident growth "
+                     f"{mem['rss_growth_bytes'] / 2**20:,.0f} MiB, peak growth {peak} MiB ({verdict} 2 GiB); "
+                     f"randoms drawn in {mem['draw_randoms_s']:.2f} s, set-up built in {mem['setup_s']:.2f} s")
+    return "\n".join(lines)
+
+
+# --- workers (run in their own process) ---------------------------------------------------
+
+def _time_advance(ens, steps: int) -> float:
+    t0 = time.perf_counter()
+    ens.advance(steps)
+    sync = getattr(ens, "sync", None)
+    if sync is not None:
+        sync()
+    return time.perf_counter() - t0
+
+
+def measure(make_ensemble, n_boats: int, repeats: int, seconds: float, label: dict, min_steps: int = 1) -> dict:
+    """Boat-steps/s of ``make_ensemble(n_boats)``: calibrate K, warm up, median of timed repeats.
+
+    ``min_steps``: the Taichi kernel recomputes the 32 wind phases directly at the start of every
+    launch (and every 64 steps), so a launch of very few steps would time that set-up more than the
+    steps; its rows use at least 128 steps per launch, as real runs do.
+    """
+    ens = make_ensemble(n_boats)
+    probe = 2
+    elapsed = _time_advance(ens, probe)
+    while elapsed < 0.02 and probe < 100_000:  # grow the probe until it is long enough to time
+        probe *= 4
+        elapsed = _time_advance(ens, probe)
+    steps = max(min_steps, min(1_000_000, int(round(seconds * probe / elapsed))))
+    _time_advance(ens, steps)  # warm-up
+    times = [_time_advance(ens, steps) for _ in range(repeats)]
+    median = statistics.median(times)
+    running = float((ens.get("status") == 0).mean())
+    return {**label, "n_boats": n_boats, "steps": steps, "repeats": repeats, "seconds_median": median,
+            "seconds_min": min(times), "seconds_max": max(times), "boat_steps_per_s": n_boats * steps / median,
+            "running_fraction": running}
+
+
+def _taichi_worker(spec: dict) -> dict:
+    from . import runtime
+    from .engine import EnsembleSetup
+    from .errors import ArchUnavailableError
+
+    t0 = time.perf_counter()
+    try:
+        settings = runtime.init(spec["arch"], spec["precision"], fallback_to_cpu=spec.get("fallback_to_cpu", False))
+    except ArchUnavailableError as exc:
+        return {"error": str(exc)}
+    init_s = time.perf_counter() - t0
+    from .taichi_engine import TaichiEnsemble
+
+    def make(n):
+        ens = TaichiEnsemble(EnsembleSetup.build(n, seed=0))
+        ens.command(rudder=0.05, sail=0.9)
+        return ens
+
+    compile_s = _time_advance(make(1), 1)
+    label = {"engine": "taichi", "precision": spec["precision"], "arch": settings["arch"]}
+    rows = [measure(make, n, spec["repeats"], spec["seconds"], label, min_steps=TAICHI_MIN_STEPS)
+            for n in spec["sizes"]]
+    rows += autopilot_rows(make, spec, label)
+    return {"rows": rows, "compile": {"precision": spec["precision"], "arch": settings["arch"],
+                                      "init_s": init_s, "compile_s": compile_s}}
+
+
+# ----------------------------------------------------------------------------------------
+# Issue 3 hook: autopilot throughput rows.
+# The lead adds here the rows that measure the Taichi engine with the in-kernel autopilot
+# enabled (``ens.set_autopilot(True, target_x, target_y)``): build ensembles with ``make``
+# (or an own factory), enable the autopilot, and return ``measure(factory, n, repeats,
+# seconds, {**label, "engine": "taichi+autopilot"}, min_steps=TAICHI_MIN_STEPS)`` rows. Rows whose engine is not "numpy"
+# are printed by ``format_table`` with the NumPy baseline of the same N beside them.
+# Keep targets far enough away that no boat ARRIVES during the measurement (stopped boats
+# cost nothing and would inflate the rate; ``running_fraction`` in each row shows it).
+# ----------------------------------------------------------------------------------------
+def autopilot_rows(make, spec: dict, label: dict) -> list[dict]:
+    """Autopilot throughput rows for the Taichi worker (none until issue 3 adds them)."""
+    return []
+
+
+def _numpy_worker(spec: dict) -> dict:
+    from .engine import EnsembleSetup
+    from .numpy_engine import NumpyEnsemble
+
+    def make(n):
+        ens = NumpyEnsemble(EnsembleSetup.build(n, seed=0))
+        ens.command(rudder=0.05, sail=0.9)
+        return ens
+
+    label = {"engine": "numpy", "precision": "f64", "arch": "cpu"}
+    return {"rows": [measure(make, n, spec["repeats"], spec["seconds"], label) for n in spec["sizes"]]}
+
+
+def _proc_status_bytes(field: str) -> int:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith(field + ":"):
+                return int(line.split()[1]) * 1024
+    raise RuntimeError(f"{field} not in /proc/self/status")
+
+
+def _reset_peak() -> bool:
+    """Reset VmHWM to the current RSS (Linux >= 4.0: write 5 to /proc/self/clear_refs)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _memory_worker(spec: dict) -> dict:
+    from . import runtime
+    from .engine import EnsembleSetup
+    from .errors import ArchUnavailableError
+    from .wind import draw_randoms
+
+    try:
+        runtime.init(spec["arch"], "f64", fallback_to_cpu=spec.get("fallback_to_cpu", False))
+    except ArchUnavailableError as exc:
+        return {"error": str(exc)}
+    from .taichi_engine import TaichiEnsemble
+
+    n = spec["n_boats"]
+    _time_advance(TaichiEnsemble(EnsembleSetup.build(1)), 1)  # compile first: not part of the ensemble's cost
+    t0 = time.perf_counter()
+    r = draw_randoms(0, n)
+    draw_s = time.perf_counter() - t0
+    del r
+    base = _proc_status_bytes("VmRSS")
+    peak_reset = _reset_peak()
+    t0 = time.perf_counter()
+    setup = EnsembleSetup.build(n, seed=0)
+    setup_s = time.perf_counter() - t0
+    ens = TaichiEnsemble(setup)
+    _time_advance(ens, 1)
+    rss = _proc_status_bytes("VmRSS")
+    peak = _proc_status_bytes("VmHWM")
+    return {"n_boats": n, "precision": "f64", "base_rss_bytes": base, "rss_growth_bytes": rss - base,
+            "peak_growth_bytes": (peak - base) if peak_reset else None, "peak_reset": peak_reset,
+            "draw_randoms_s": draw_s, "setup_s": setup_s,
+            "setup_array_bytes": int(sum(a.nbytes for a in (setup.boats, setup.wind, setup.omega, setup.phase)))}
+
+
+WORKERS = {"taichi": _taichi_worker, "numpy": _numpy_worker, "memory": _memory_worker}
+
+
+def worker_main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m taichi_sail.bench")
+    parser.add_argument("--worker", required=True, help="JSON measurement spec (internal)")
+    args = parser.parse_args(argv)
+    spec = json.loads(args.worker)
+    result = WORKERS[spec["kind"]](spec)
+    sys.stdout.write(json.dumps(result) + "\n")
+    sys.stdout.flush()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(worker_main())

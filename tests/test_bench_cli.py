@@ -1,0 +1,63 @@
+"""Smoke test of ``taichi-sail bench --quick`` (a command, not a timed test: no speed is asserted)."""
+
+import json
+
+import pytest
+
+from taichi_sail.bench import format_table, sizes_type
+from taichi_sail.cli import main
+
+
+def test_bench_quick_writes_json_and_prints_a_table(tmp_path, capsys):
+    out = tmp_path / "bench"
+    rc = main(["bench", "--quick", "--precisions", "f64", "--warm-cache", "--memory-boats", "5000",
+               "--out", str(out)])
+    assert rc == 0
+    printed = capsys.readouterr().out
+    data = json.loads((out / "bench.json").read_text())
+    assert data["settings"]["sizes"] == [100, 1000] and data["settings"]["repeats"] == 2
+    rows = {(r["engine"], r["precision"], r["n_boats"]): r for r in data["rows"]}
+    assert set(rows) == {("taichi", "f64", 100), ("taichi", "f64", 1000), ("numpy", "f64", 100),
+                         ("numpy", "f64", 1000)}
+    for r in rows.values():
+        assert r["boat_steps_per_s"] == pytest.approx(r["n_boats"] * r["steps"] / r["seconds_median"])
+        assert r["seconds_min"] <= r["seconds_median"] <= r["seconds_max"]
+        assert r["running_fraction"] == 1.0  # no boat stopped during the measurement
+    (compile_row,) = data["compile"]
+    assert compile_row["precision"] == "f64" and compile_row["compile_s"] > 0
+    mem = data["memory"]
+    assert mem["n_boats"] == 5000 and mem["rss_growth_bytes"] > 0
+    assert mem["setup_array_bytes"] >= 5000 * (2 * 2 * 16 + 3) * 8  # omega, phase, wind parameters at least
+    assert "Taichi boat-steps/s" in printed and "NumPy boat-steps/s" in printed
+    assert "first launch" in printed and "Host memory, 5,000 boats f64" in printed
+    assert f"wrote {out / 'bench.json'}" in printed
+    assert format_table(data) in printed
+
+
+@pytest.mark.parametrize("args, text", [
+    (["--sizes", "10,abc"], "comma-separated list"),
+    (["--sizes", "0"], "[1, 100000000]"),
+    (["--precisions", "f16"], "f64, f32"),
+])
+def test_bench_refuses_bad_options_before_running(args, text, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["bench", *args])
+    assert info.value.code == 2
+    assert text in capsys.readouterr().err
+
+
+def test_bench_refuses_bad_repeats_and_absent_arch(capsys):
+    assert main(["bench", "--repeats", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "taichi-sail: error: --repeats: 0" in err and "Traceback" not in err
+    rc = main(["bench", "--arch", "vulkan", "--sizes", "10", "--precisions", "f64", "--repeats", "1",
+               "--seconds", "0.01", "--memory-boats", "0", "--warm-cache"])
+    if rc == 0:
+        pytest.skip("this machine has a Vulkan device")
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "vulkan" in err and "Traceback" not in err
+
+
+def test_sizes_type():
+    assert sizes_type("1000,10000,100000") == (1000, 10000, 100000)
