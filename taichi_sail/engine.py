@@ -22,6 +22,17 @@ from typing import Sequence
 
 import numpy as np
 
+from .autopilot import (
+    AUTOPILOT_FLOATS,
+    AUTOPILOT_INTS,
+    DEFAULT_ANGLES,
+    MODE_HEADING,
+    MODE_MANUAL,
+    MODE_TARGET,
+    TABLE_WIDTH,
+    AutopilotSettings,
+    PolarAngles,
+)
 from .constants import START_RUDDER, START_SAIL, START_YAW
 from .errors import ParameterError
 from .params import BoatParams, WindParams, check_real
@@ -72,7 +83,9 @@ class EnsembleSetup:
     omega, phase : ndarray (N, 2, 16) wind frequencies rad/s and phases rad, [function, k-1]
     dt : float, s
     limits : ActuatorLimits
-    designs : list of the BoatParams per boat (None entries not allowed)
+    designs : list of the BoatParams per boat
+    unique_designs : the distinct designs, in order of first appearance
+    design_index : ndarray (N,) int32, each boat's index into unique_designs
     """
 
     boats: np.ndarray
@@ -82,6 +95,17 @@ class EnsembleSetup:
     dt: float
     limits: ActuatorLimits
     designs: list = field(repr=False)
+    unique_designs: list = field(default_factory=list, repr=False)
+    design_index: np.ndarray = field(default=None, repr=False)
+
+    def __post_init__(self):
+        if self.design_index is None:
+            order = {}
+            index = np.empty(len(self.designs), dtype=np.int32)
+            for i, d in enumerate(self.designs):
+                index[i] = order.setdefault(d, len(order))
+            self.unique_designs = list(order)
+            self.design_index = index
 
     @property
     def n_boats(self) -> int:
@@ -122,12 +146,28 @@ class EnsembleSetup:
 
 
 def start_state(n_boats: int) -> dict[str, np.ndarray]:
-    """The seed's starting values (section 3.1) for N boats, float64 arrays (N,)."""
+    """The seed's starting values (section 3.1) for N boats, and the autopilot's initial
+    state (manual mode, no target, no wind estimate yet), arrays (N,)."""
     state = {name: np.zeros(n_boats) for name in STATE_NAMES}
     state["alpha"][:] = START_YAW
     state["rudder"] = np.full(n_boats, START_RUDDER)
     state["sail"] = np.full(n_boats, START_SAIL)
+    state["rudder_cmd"] = state["rudder"].copy()
+    state["sail_cmd"] = state["sail"].copy()
+    state["stop_time"] = np.full(n_boats, np.nan)
+    for name in AUTOPILOT_FLOATS:
+        state[name] = np.zeros(n_boats)
+    state["arrival_radius"][:] = AutopilotSettings().arrival_radius
+    state["last_tack_time"][:] = -1e9
+    state["status"] = np.zeros(n_boats, dtype=np.int32)
+    for name in AUTOPILOT_INTS:
+        state[name] = np.zeros(n_boats, dtype=np.int32)
+    state["tack_side"][:] = 1
     return state
+
+
+FLOAT_QUANTITIES = STATE_NAMES + ("rudder", "sail", "rudder_cmd", "sail_cmd", "stop_time") + AUTOPILOT_FLOATS
+INT_QUANTITIES = ("status",) + AUTOPILOT_INTS
 
 
 class Ensemble:
@@ -140,14 +180,21 @@ class Ensemble:
     """
 
     engine_name = "base"
-    QUANTITIES = STATE_NAMES + ("rudder", "sail", "rudder_cmd", "sail_cmd")
 
-    def __init__(self, setup: EnsembleSetup):
+    def __init__(self, setup: EnsembleSetup, settings: AutopilotSettings | None = None):
         self.setup = setup
         self.n_boats = setup.n_boats
         self.dt = setup.dt
         self.t = 0.0
         self.steps_done = 0
+        self.settings = settings or AutopilotSettings()
+        self.settings_array = self.settings.as_array()
+        self.polar_table = np.tile(DEFAULT_ANGLES.as_row(), (len(setup.unique_designs), 1))
+        """The autopilot's polar data per distinct design, (n_designs, TABLE_WIDTH): beat angles and
+        run angles at POLAR_WIND_SPEEDS, then the sail table, rad (``PolarAngles.as_row``)."""
+
+    def _upload_autopilot_tables(self) -> None:
+        """Engines that keep copies of settings_array / polar_table elsewhere refresh them here."""
 
     # --- to be provided by engines ---
     def _advance(self, n_steps: int) -> None:
@@ -179,15 +226,60 @@ class Ensemble:
             self.set("sail_cmd", np.clip(np.broadcast_to(np.asarray(sail, float), (self.n_boats,)),
                                          -lim.sail_max, lim.sail_max))
 
+    def _per_boat(self, values, dtype=float) -> np.ndarray:
+        return np.broadcast_to(np.asarray(values, dtype=dtype), (self.n_boats,))
+
+    def set_autopilot(self, enabled=True, target_x=0.0, target_y=0.0, arrival_radius=None) -> None:
+        """Sail boats to a target (world m) by the autopilot, or hand them back to ``command()``.
+
+        Scalars or (N,) arrays. A boat that had ARRIVED and gets a new target runs again.
+        """
+        from .params import check_target
+
+        enabled = self._per_boat(enabled, bool)
+        tx, ty = self._per_boat(target_x), self._per_boat(target_y)
+        for a, b in zip(tx[enabled], ty[enabled]):
+            check_target(float(a), float(b))
+        radius = self.settings.arrival_radius if arrival_radius is None else arrival_radius
+        radius = self._per_boat(radius)
+        if np.any(~np.isfinite(radius)) or np.any(radius <= 0.0):
+            raise ParameterError("arrival_radius", radius.tolist(), "positive metres")
+        mode = self.get("mode")
+        self.set("mode", np.where(enabled, MODE_TARGET, np.where(mode == MODE_TARGET, MODE_MANUAL, mode)))
+        self.set("target_x", np.where(enabled, tx, self.get("target_x")))
+        self.set("target_y", np.where(enabled, ty, self.get("target_y")))
+        self.set("arrival_radius", np.where(enabled, radius, self.get("arrival_radius")))
+        status = self.get("status")
+        self.set("status", np.where(enabled & (status == ARRIVED), RUNNING, status))
+
+    def set_heading_hold(self, heading, enabled=True) -> None:
+        """Hold a heading (rad, world frame) with the autopilot's rudder law; the sail stays at its command."""
+        enabled = self._per_boat(enabled, bool)
+        mode = self.get("mode")
+        self.set("heading_setpoint", np.where(enabled, self._per_boat(heading), self.get("heading_setpoint")))
+        self.set("mode", np.where(enabled, MODE_HEADING, np.where(mode == MODE_HEADING, MODE_MANUAL, mode)))
+
+    def set_polar_angles(self, angles) -> None:
+        """The autopilot's polar data: one PolarAngles for every design, a list with one per
+        ``setup.unique_designs``, or an (n_designs, TABLE_WIDTH) array."""
+        if isinstance(angles, PolarAngles):
+            table = angles.as_row()
+        elif isinstance(angles, (list, tuple)):
+            table = np.stack([a.as_row() for a in angles])
+        else:
+            table = np.asarray(angles, dtype=np.float64)
+        n_designs = len(self.setup.unique_designs)
+        self.polar_table = np.ascontiguousarray(np.broadcast_to(table, (n_designs, TABLE_WIDTH)))
+        self._upload_autopilot_tables()
+
     def state(self) -> np.ndarray:
         """The state as an (N, 8) float64 array in ``STATE_NAMES`` order."""
         return np.stack([self.get(n).astype(np.float64) for n in STATE_NAMES], axis=1)
 
     def snapshot(self) -> dict[str, np.ndarray]:
-        """Copies of every per-boat quantity, plus status and stop_time."""
-        out = {n: self.get(n).astype(np.float64) for n in self.QUANTITIES}
-        out["status"] = self.get("status").astype(np.int32)
-        out["stop_time"] = self.get("stop_time").astype(np.float64)
+        """Copies of every per-boat quantity (FLOAT_QUANTITIES as float64, INT_QUANTITIES as int32)."""
+        out = {n: self.get(n).astype(np.float64) for n in FLOAT_QUANTITIES}
+        out.update({n: self.get(n).astype(np.int32) for n in INT_QUANTITIES})
         return out
 
     def wind_at(self, t: float | None = None) -> np.ndarray:

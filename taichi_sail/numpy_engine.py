@@ -10,8 +10,19 @@ import math
 
 import numpy as np
 
-from .engine import CAPSIZED, NONFINITE, RUNNING, Ensemble, EnsembleSetup, start_state
-from .physics import BoatArrays, derivative
+from .autopilot import MODE_TARGET, AutopilotSettings, numpy_autopilot
+from .engine import (
+    ARRIVED,
+    CAPSIZED,
+    FLOAT_QUANTITIES,
+    INT_QUANTITIES,
+    NONFINITE,
+    RUNNING,
+    Ensemble,
+    EnsembleSetup,
+    start_state,
+)
+from .physics import STATE_NAMES, BoatArrays, derivative
 from .wind import wind_velocity
 
 
@@ -20,41 +31,30 @@ class NumpyEnsemble(Ensemble):
 
     engine_name = "numpy"
 
-    def __init__(self, setup: EnsembleSetup, printed_rudder_sign: bool = False):
-        super().__init__(setup)
+    def __init__(self, setup: EnsembleSetup, settings: AutopilotSettings | None = None,
+                 printed_rudder_sign: bool = False):
+        super().__init__(setup, settings)
         self.boat = BoatArrays.from_table(setup.boats)
         init = start_state(self.n_boats)
-        self._y = np.stack([init[n] for n in ("x", "y", "vx", "vy", "alpha", "alpha_dot", "beta", "beta_dot")], axis=1)
-        self._q = {"rudder": init["rudder"], "sail": init["sail"],
-                   "rudder_cmd": init["rudder"].copy(), "sail_cmd": init["sail"].copy()}
-        self._status = np.zeros(self.n_boats, dtype=np.int32)
-        self._stop_time = np.full(self.n_boats, np.nan)
+        self._y = np.stack([init[n] for n in STATE_NAMES], axis=1)
+        self._q = {n: init[n] for n in FLOAT_QUANTITIES + INT_QUANTITIES if n not in STATE_NAMES}
         self.printed_rudder_sign = printed_rudder_sign
         self.precision = "f64"
-        self.controller = None
-        """Optional callable(ensemble, running_mask) run before each step (the autopilot hook)."""
 
-    _STATE_INDEX = {n: i for i, n in enumerate(("x", "y", "vx", "vy", "alpha", "alpha_dot", "beta", "beta_dot"))}
+    _STATE_INDEX = {n: i for i, n in enumerate(STATE_NAMES)}
 
     def get(self, name: str) -> np.ndarray:
         if name in self._STATE_INDEX:
             return self._y[:, self._STATE_INDEX[name]].copy()
-        if name == "status":
-            return self._status.copy()
-        if name == "stop_time":
-            return self._stop_time.copy()
         return self._q[name].copy()
 
     def set(self, name: str, values) -> None:
-        values = np.broadcast_to(np.asarray(values, dtype=np.float64), (self.n_boats,))
         if name in self._STATE_INDEX:
-            self._y[:, self._STATE_INDEX[name]] = values
-        elif name == "status":
-            self._status[:] = values
-        elif name == "stop_time":
-            self._stop_time[:] = values
+            self._y[:, self._STATE_INDEX[name]] = np.broadcast_to(np.asarray(values, dtype=np.float64),
+                                                                  (self.n_boats,))
         else:
-            self._q[name][:] = values
+            dtype = np.int32 if name in INT_QUANTITIES else np.float64
+            self._q[name] = np.broadcast_to(np.asarray(values, dtype=dtype), (self.n_boats,)).copy()
 
     def _wind(self, t):
         s = self.setup
@@ -72,12 +72,12 @@ class NumpyEnsemble(Ensemble):
         dt = self.dt
         f = derivative
         for i in range(n_steps):
-            running = self._status == RUNNING
+            status = self._q["status"]
+            running = status == RUNNING
             if not running.any():
                 break
             t = (self.steps_done + i) * dt
-            if self.controller is not None:
-                self.controller(self, t, running)
+            numpy_autopilot(self, t, running)
             self._slew(running)
             rudder, sail, boat, y = self._q["rudder"], self._q["sail"], self.boat, self._y
             w0, wh, w1 = self._wind(t), self._wind(t + dt / 2.0), self._wind(t + dt)
@@ -90,8 +90,16 @@ class NumpyEnsemble(Ensemble):
             finite = np.isfinite(new).all(axis=1)
             bad = running & ~finite
             ok = running & finite
+            q = self._q
+            q["path_length"] = np.where(ok, q["path_length"] + np.hypot(new[:, 0] - y[:, 0], new[:, 1] - y[:, 1]),
+                                        q["path_length"])
             self._y[ok] = new[ok]
+            q["max_heel"] = np.where(ok, np.maximum(q["max_heel"], np.abs(self._y[:, 6])), q["max_heel"])
             capsized = ok & (np.abs(self._y[:, 6]) >= math.pi / 2.0)
-            self._status[bad] = NONFINITE
-            self._status[capsized] = CAPSIZED
-            self._stop_time[bad | capsized] = t + dt
+            arrived = (ok & ~capsized & (q["mode"] == MODE_TARGET)
+                       & (np.hypot(q["target_x"] - self._y[:, 0], q["target_y"] - self._y[:, 1])
+                          <= q["arrival_radius"]))
+            status[bad] = NONFINITE
+            status[capsized] = CAPSIZED
+            status[arrived] = ARRIVED
+            q["stop_time"][bad | capsized | arrived] = t + dt

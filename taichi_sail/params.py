@@ -169,7 +169,12 @@ class BoatParams:
         return (self.rudder_depth + 2.0 * self.hull_depth) / 2.0
 
     @property
-    def righting_stiffness(self) -> float:
+    def masthead_height(self) -> float:
+        """Height of the masthead (wind vane) above the waterline, H + H_B + H_S, m."""
+        return self.height + self.boom_height + self.sail_height
+
+    @property
+    def righting_moment(self) -> float:
         """Ballast righting moment per sin(beta), M_B g (D_H + D_K), N m."""
         return self.ballast_mass * GRAVITY * (self.hull_depth + self.keel_depth)
 

@@ -27,7 +27,7 @@ roll rad, roll rate rad/s."""
 BOAT_COLUMNS = (
     "length", "width", "height", "sail_area", "keel_area", "rudder_area", "ballast_mass",
     "hull_depth", "keel_depth", "rudder_depth", "mass", "roll_inertia", "yaw_inertia",
-    "sail_lever", "keel_lever", "rudder_lever",
+    "sail_lever", "keel_lever", "rudder_lever", "masthead_height", "righting_moment",
 )
 """The boat quantities the dynamics use, in the column order of ``boat_table``."""
 
@@ -71,6 +71,8 @@ class BoatArrays:
     sail_lever: np.ndarray
     keel_lever: np.ndarray
     rudder_lever: np.ndarray
+    masthead_height: np.ndarray
+    righting_moment: np.ndarray
 
     @classmethod
     def from_table(cls, table: np.ndarray) -> BoatArrays:

@@ -61,10 +61,9 @@ def init(arch: str = "cpu", precision: str = "f64", fallback_to_cpu: bool = Fals
     with stdout_to_stderr():
         import taichi as ti
 
-        if _current is not None:
-            ti.reset()
         fp = ti.f64 if precision == "f64" else ti.f32
-        kwargs = dict(default_fp=fp, default_ip=ti.i32, log_level=ti.WARN, offline_cache=True)
+        # fast_math off: the kernels test for non-finite states and must see IEEE semantics
+        kwargs = dict(default_fp=fp, default_ip=ti.i32, log_level=ti.WARN, offline_cache=True, fast_math=False)
         if cpu_threads is not None:
             kwargs["cpu_max_num_threads"] = cpu_threads
         target = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan}[arch]
@@ -75,6 +74,8 @@ def init(arch: str = "cpu", precision: str = "f64", fallback_to_cpu: bool = Fals
                     "use --arch cpu, or ask for the fallback explicitly")
             print(f"taichi-sail: arch {arch!r} is not available; falling back to cpu", file=sys.stderr)
             target, arch = ti.cpu, "cpu"
+        if _current is not None:
+            ti.reset()  # only once the new settings are known to be usable
         ti.init(arch=target, **kwargs)
         actual = ti.lang.impl.current_cfg().arch
         if arch != "cpu" and actual == ti.cpu:

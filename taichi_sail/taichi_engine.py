@@ -21,7 +21,8 @@ import math
 import numpy as np
 
 from . import runtime
-from .engine import Ensemble, EnsembleSetup, start_state
+from .autopilot import N_TABLE_TWA, POLAR_WIND_SPEEDS, SETTING_INDEX, TABLE_TWA_STEP_DEG, AutopilotSettings
+from .engine import FLOAT_QUANTITIES, INT_QUANTITIES, Ensemble, EnsembleSetup, start_state
 from .physics import BOAT_COLUMNS, STATE_NAMES
 
 WIND_RESYNC = 64
@@ -147,16 +148,64 @@ def _build_kernels():
         """sin/cos of (a + b) from those of a and of b, elementwise."""
         return s * cs + c * sn, c * cs - s * sn
 
+    # --- autopilot (see taichi_sail/autopilot.py for the algorithm; this is its kernel form) ---
+    NW = len(POLAR_WIND_SPEEDS)
+    W0 = POLAR_WIND_SPEEDS[0]
+    WSTEP = POLAR_WIND_SPEEDS[1] - POLAR_WIND_SPEEDS[0]
+    S = SETTING_INDEX
+    NA = N_TABLE_TWA
+    TWA_STEP = math.radians(TABLE_TWA_STEP_DEG)
+
+    @ti.func
+    def wrap(a):
+        return a - 2.0 * PI * ti.floor((a + PI) / (2.0 * PI))
+
+    @ti.func
+    def polar_angle(d, table: ti.template(), column0, tws):
+        """Linear interpolation of a tabulated angle over the evenly spaced POLAR_WIND_SPEEDS."""
+        u = ti.min(ti.max((tws - W0) / WSTEP, 0.0), NW - 1.0)
+        j = ti.min(ti.cast(ti.floor(u), ti.i32), NW - 2)
+        f = u - j
+        return table[d, column0 + j] + f * (table[d, column0 + j + 1] - table[d, column0 + j])
+
+    @ti.func
+    def table_sail(d, table: ti.template(), tws, twa_abs):
+        """Bilinear read of the sail table at (wind speed, |true wind angle|)."""
+        u = ti.min(ti.max((tws - W0) / WSTEP, 0.0), NW - 1.0)
+        j = ti.min(ti.cast(ti.floor(u), ti.i32), NW - 2)
+        f = u - j
+        v = ti.min(ti.max(twa_abs / TWA_STEP, 0.0), NA - 1.0)
+        k = ti.min(ti.cast(ti.floor(v), ti.i32), NA - 2)
+        g = v - k
+        c0 = 2 * NW + j * NA + k
+        c1 = c0 + NA
+        lo = table[d, c0] + g * (table[d, c0 + 1] - table[d, c0])
+        hi = table[d, c1] + g * (table[d, c1 + 1] - table[d, c1])
+        return lo + f * (hi - lo)
+
     @ti.kernel
     def advance(n_steps: ti.i32, step0: ti.i32, dt: float,
                 x: nd1, y: nd1, vx: nd1, vy: nd1, alpha: nd1, alpha_dot: nd1, beta: nd1, beta_dot: nd1,
                 rudder: nd1, sail: nd1, rudder_cmd: nd1, sail_cmd: nd1,
                 status: ndi, stop_time: nd1,
-                boat: nd2, wind_par: nd2, omega: nd3, phase: nd3, limits: nd1):
+                mode: ndi, tack_side: ndi, tacks: ndi, gybes: ndi, zone: ndi,
+                target_x: nd1, target_y: nd1, arrival_radius: nd1, heading_setpoint: nd1, last_tack_time: nd1,
+                wind_est_x: nd1, wind_est_y: nd1, path_length: nd1, max_heel: nd1,
+                boat: nd2, wind_par: nd2, omega: nd3, phase: nd3, limits: nd1,
+                settings: nd1, polar: nd2, design: ndi):
         for i in range(x.shape[0]):
             if status[i] == 0:
                 s = ti.Vector([x[i], y[i], vx[i], vy[i], alpha[i], alpha_dot[i], beta[i], beta_dot[i]])
                 gam, dlt = rudder[i], sail[i]
+                gam_cmd, dlt_cmd = rudder_cmd[i], sail_cmd[i]
+                m = mode[i]
+                side, n_tacks, n_gybes, zn = tack_side[i], tacks[i], gybes[i], zone[i]
+                last_turn = last_tack_time[i]
+                est = vec2(wind_est_x[i], wind_est_y[i])
+                tgt = vec2(target_x[i], target_y[i])
+                path, heel_max = path_length[i], max_heel[i]
+                d = design[i]
+                gain = ti.min(1.0, dt / settings[S["wind_time_constant"]])
                 cs0, sn0 = half_step_rotors(i, 0, dt, omega)
                 cs1, sn1 = half_step_rotors(i, 1, dt, omega)
                 t0 = step0 * dt
@@ -168,13 +217,79 @@ def _build_kernels():
                     if n > 0 and n % WIND_RESYNC == 0:
                         s0, c0 = load_phases(i, 0, t, omega, phase)
                         s1, c1 = load_phases(i, 1, t, omega, phase)
-                    # actuators slew toward their commands, then hold through the step
-                    gam += ti.min(ti.max(rudder_cmd[i] - gam, -limits[2] * dt), limits[2] * dt)
-                    gam = ti.min(ti.max(gam, -limits[0]), limits[0])
-                    dlt += ti.min(ti.max(sail_cmd[i] - dlt, -limits[3] * dt), limits[3] * dt)
-                    dlt = ti.min(ti.max(dlt, -limits[1]), limits[1])
-                    # wind at t, t + dt/2, t + dt
                     w0 = wind_from_sums(i, wind_par, s0.sum(), s1.sum())
+                    if m != 0:
+                        # instruments: masthead apparent wind (hull frame), then the wind triangle
+                        vel = vec2(s[2], s[3])
+                        aw = rot(w0 - vel, -s[4])
+                        aw[1] -= boat[i, C["masthead_height"]] * s[7]
+                        tw = rot(aw, s[4]) + vel
+                        if est[0] == 0.0 and est[1] == 0.0:  # no estimate yet
+                            est = tw
+                        else:
+                            est += gain * (tw - est)
+                        heading = heading_setpoint[i]
+                        if m == 2:
+                            wind_from = ti.atan2(-est[1], -est[0])
+                            tws = est.norm()
+                            to_target = tgt - vec2(s[0], s[1])
+                            bearing = ti.atan2(to_target[1], to_target[0])
+                            r = wrap(bearing - wind_from)
+                            beat = polar_angle(d, polar, 0, tws)
+                            run = polar_angle(d, polar, NW, tws)
+                            hyst = settings[S["tack_hysteresis"]]
+                            new_zone = 0
+                            if zn == 1:
+                                new_zone = 1 if ti.abs(r) < beat + hyst else 0
+                            elif zn == 2:
+                                new_zone = 2 if ti.abs(r) > run - hyst else 0
+                            else:
+                                if ti.abs(r) < beat:
+                                    new_zone = 1
+                                elif ti.abs(r) > run:
+                                    new_zone = 2
+                            entering = new_zone != zn and new_zone != 0
+                            if entering:
+                                side = 1 if wrap(s[4] - wind_from) >= 0.0 else -1
+                            angle = beat if new_zone == 1 else run
+                            if (new_zone != 0 and not entering and t - last_turn >= settings[S["min_tack_interval"]]
+                                    and -side * r >= angle - hyst):
+                                side = -side
+                                last_turn = t
+                                if new_zone == 1:
+                                    n_tacks += 1
+                                else:
+                                    n_gybes += 1
+                            if new_zone == 0:
+                                side = 1 if r >= 0.0 else -1
+                                speed = vel.norm()
+                                course = s[4]
+                                if speed > 0.3:
+                                    course = ti.atan2(vel[1], vel[0])
+                                lim = settings[S["max_leeway_correction"]]
+                                heading = bearing + ti.min(ti.max(wrap(s[4] - course), -lim), lim)
+                                twa = wrap(heading - wind_from)
+                                if ti.abs(twa) < beat:
+                                    heading = wind_from + (1.0 if twa >= 0.0 else -1.0) * beat
+                            else:
+                                heading = wind_from + side * angle
+                            zn = new_zone
+                            twa_h = wrap(s[4] - wind_from)
+                            mag = table_sail(d, polar, tws, ti.abs(twa_h))
+                            mag += settings[S["heel_ease"]] * ti.max(ti.abs(s[6]) - settings[S["heel_limit"]], 0.0)
+                            mag = ti.min(mag, limits[1])
+                            dlt_cmd = -mag if twa_h >= 0.0 else mag
+                        leeway = 0.0
+                        if vel.norm() > 0.3:
+                            leeway = wrap(ti.atan2(vel[1], vel[0]) - s[4])
+                        gam_cmd = leeway - settings[S["k_p"]] * wrap(heading - s[4]) + settings[S["k_d"]] * s[5]
+                        gam_cmd = ti.min(ti.max(gam_cmd, -limits[0]), limits[0])
+                    # actuators slew toward their commands, then hold through the step
+                    gam += ti.min(ti.max(gam_cmd - gam, -limits[2] * dt), limits[2] * dt)
+                    gam = ti.min(ti.max(gam, -limits[0]), limits[0])
+                    dlt += ti.min(ti.max(dlt_cmd - dlt, -limits[3] * dt), limits[3] * dt)
+                    dlt = ti.min(ti.max(dlt, -limits[1]), limits[1])
+                    # wind at t + dt/2, t + dt
                     hs0, hc0 = rotate_phases(s0, c0, cs0, sn0)
                     hs1, hc1 = rotate_phases(s1, c1, cs1, sn1)
                     wh = wind_from_sums(i, wind_par, hs0.sum(), hs1.sum())
@@ -195,14 +310,25 @@ def _build_kernels():
                         status[i] = 3
                         stop_time[i] = t + dt
                         break
+                    path += ti.sqrt((new[0] - s[0]) ** 2 + (new[1] - s[1]) ** 2)
                     s = new
+                    heel_max = ti.max(heel_max, ti.abs(s[6]))
                     if ti.abs(s[6]) >= PI / 2.0:
                         status[i] = 2
+                        stop_time[i] = t + dt
+                        break
+                    if m == 2 and (tgt - vec2(s[0], s[1])).norm() <= arrival_radius[i]:
+                        status[i] = 1
                         stop_time[i] = t + dt
                         break
                 x[i], y[i], vx[i], vy[i] = s[0], s[1], s[2], s[3]
                 alpha[i], alpha_dot[i], beta[i], beta_dot[i] = s[4], s[5], s[6], s[7]
                 rudder[i], sail[i] = gam, dlt
+                rudder_cmd[i], sail_cmd[i] = gam_cmd, dlt_cmd
+                tack_side[i], tacks[i], gybes[i], zone[i] = side, n_tacks, n_gybes, zn
+                last_tack_time[i] = last_turn
+                wind_est_x[i], wind_est_y[i] = est[0], est[1]
+                path_length[i], max_heel[i] = path, heel_max
 
     @ti.kernel
     def wind_series(n_steps: ti.i32, dt: float, boat_index: ti.i32, wind_par: nd2, omega: nd3, phase: nd3,
@@ -249,10 +375,10 @@ class TaichiEnsemble(Ensemble):
 
     engine_name = "taichi"
 
-    def __init__(self, setup: EnsembleSetup):
+    def __init__(self, setup: EnsembleSetup, settings: AutopilotSettings | None = None):
         import taichi as ti
 
-        super().__init__(setup)
+        super().__init__(setup, settings)
         settings = runtime.current()
         if settings is None:
             settings = runtime.init()
@@ -264,21 +390,31 @@ class TaichiEnsemble(Ensemble):
         n = self.n_boats
         init = start_state(n)
         self._arrays = {}
-        for name in STATE_NAMES + ("rudder", "sail", "rudder_cmd", "sail_cmd", "stop_time"):
+        for name in FLOAT_QUANTITIES:
             self._arrays[name] = ti.ndarray(fp, shape=n)
-        self._arrays["status"] = ti.ndarray(ti.i32, shape=n)
-        for name in STATE_NAMES + ("rudder", "sail"):
             self._arrays[name].from_numpy(init[name].astype(self.real))
-        self._arrays["rudder_cmd"].from_numpy(init["rudder"].astype(self.real))
-        self._arrays["sail_cmd"].from_numpy(init["sail"].astype(self.real))
-        self._arrays["stop_time"].from_numpy(np.full(n, np.nan, dtype=self.real))
-        self._arrays["status"].from_numpy(np.zeros(n, dtype=np.int32))
+        for name in INT_QUANTITIES:
+            self._arrays[name] = ti.ndarray(ti.i32, shape=n)
+            self._arrays[name].from_numpy(init[name].astype(np.int32))
         self._params = {}
         for name, value in (("boat", setup.boats), ("wind_par", setup.wind), ("omega", setup.omega),
                             ("phase", setup.phase), ("limits", setup.limits.as_array())):
-            arr = ti.ndarray(fp, shape=value.shape)
-            arr.from_numpy(np.ascontiguousarray(value, dtype=self.real))
-            self._params[name] = arr
+            self._params[name] = self._upload(value)
+        self._design_index = ti.ndarray(ti.i32, shape=n)
+        self._design_index.from_numpy(setup.design_index.astype(np.int32))
+        self._upload_autopilot_tables()
+
+    def _upload(self, value: np.ndarray):
+        import taichi as ti
+
+        fp = ti.f64 if self.precision == "f64" else ti.f32
+        arr = ti.ndarray(fp, shape=value.shape)
+        arr.from_numpy(np.ascontiguousarray(value, dtype=self.real))
+        return arr
+
+    def _upload_autopilot_tables(self) -> None:
+        self._params["settings"] = self._upload(self.settings_array)
+        self._params["polar"] = self._upload(self.polar_table)
 
     def _check_alive(self):
         if self.generation != runtime.generation:
@@ -290,7 +426,7 @@ class TaichiEnsemble(Ensemble):
 
     def set(self, name: str, values) -> None:
         self._check_alive()
-        dtype = np.int32 if name == "status" else self.real
+        dtype = np.int32 if name in INT_QUANTITIES else self.real
         values = np.broadcast_to(np.asarray(values, dtype=dtype), (self.n_boats,))
         self._arrays[name].from_numpy(np.ascontiguousarray(values))
 
@@ -300,7 +436,11 @@ class TaichiEnsemble(Ensemble):
         kernels()["advance"](n_steps, self.steps_done, self.dt,
                              *(a[n] for n in STATE_NAMES), a["rudder"], a["sail"], a["rudder_cmd"], a["sail_cmd"],
                              a["status"], a["stop_time"],
-                             p["boat"], p["wind_par"], p["omega"], p["phase"], p["limits"])
+                             *(a[n] for n in ("mode", "tack_side", "tacks", "gybes", "zone", "target_x", "target_y",
+                                              "arrival_radius", "heading_setpoint", "last_tack_time", "wind_est_x",
+                                              "wind_est_y", "path_length", "max_heel")),
+                             p["boat"], p["wind_par"], p["omega"], p["phase"], p["limits"],
+                             p["settings"], p["polar"], self._design_index)
 
     def sync(self) -> None:
         import taichi as ti

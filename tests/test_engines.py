@@ -192,8 +192,6 @@ def test_taichi_state_is_one_array_per_quantity_and_set_round_trips(taichi):
     assert ens.get("status").dtype == np.int32
 
 
-@pytest.mark.xfail(strict=True, reason="reported to the lead: runtime.init resets Taichi before it refuses an "
-                                        "absent arch, leaving the running CPU runtime unusable")
 def test_refusing_an_absent_arch_leaves_the_running_runtime_alone():
     code = textwrap.dedent("""
         from taichi_sail import runtime

@@ -1,0 +1,253 @@
+"""The autopilot: what it may see, its tuning constants, and its polar-derived angles.
+
+The algorithm itself is written twice, as the engines are: ``autopilot_step`` in
+``taichi_engine`` (a ``ti.func`` run inside the kernel for every boat) and
+``numpy_autopilot`` here (vectorized, the oracle). Both follow this description:
+
+Instruments (nothing else is read): position, velocity over ground, heading alpha, yaw
+rate, heel beta, and the apparent wind at the masthead (hull frame), i.e.
+``aw = (v_W - v) R(-alpha) - [0, h_mast beta_dot]``, h_mast = H + H_B + H_S.
+
+Every step, for a boat in MODE_TARGET:
+1. True wind from the wind triangle, ``tw = aw R(alpha) + v`` (world frame), low-pass
+   filtered with time constant ``wind_time_constant``; it blows *from* ``theta``.
+2. Bearing b and distance d to the target; d <= arrival radius ends the run (ARRIVED).
+3. Signed true wind angle of the target, ``r = wrap(b - theta)``. With the polar's best
+   upwind-VMG angle A and best downwind-VMG angle D at the estimated wind speed:
+   - |r| < A (the target is in the no-go zone): beat, heading theta + s A on tack s;
+     tack (s -> -s) once the target lies on the other tack's layline, ``-s r >= A - hysteresis``,
+     and never sooner than ``min_tack_interval`` after the last tack or gybe;
+   - |r| > D (dead downwind sailing is slower than gybing downwind): heading theta + s D,
+     gybing on the same rule mirrored;
+   - otherwise steer the course over ground at the target: the bow points off the bearing
+     by the leeway (heading minus course), at most ``max_leeway_correction``, and never
+     closer to the wind than A; s follows the side the wind is on.
+   A boat leaving a beat or a run keeps its side; re-entering uses it again (no chatter).
+4. Rudder: the leeway angle as feed-forward (a rudder aligned with the flow past the stern
+   makes no yaw moment; without it a heading is held only with a large standing error) plus
+   PD on the heading error: ``gamma = wrap(course - alpha) - k_p wrap(h - alpha) + k_d alpha_dot``
+   (positive gamma turns the boat clockwise; the feed-forward only above 0.3 m/s), clamped.
+5. Sail: the polar's sail table, |delta|(wind speed, |true wind angle of the heading|), read
+   with the estimated true wind (the wind triangle of step 1, i.e. from the apparent wind),
+   set to leeward (delta = -sign(twa) |delta|), and eased by ``heel_ease`` per radian of heel
+   beyond ``heel_limit`` (the table itself only holds sail angles whose steady heel is within
+   the limit).
+
+MODE_HEADING holds ``heading_setpoint`` with the same rudder law and leaves the sail at its
+command (the polar's runs). MODE_MANUAL follows ``command()``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from .params import check_real
+
+MODE_MANUAL, MODE_HEADING, MODE_TARGET = 0, 1, 2
+
+POLAR_WIND_SPEEDS = (4.0, 6.0, 8.0, 10.0, 12.0)
+"""True wind speeds, m/s, at which the autopilot's angles are tabulated (the seed's range)."""
+
+TABLE_TWA_STEP_DEG = 5
+N_TABLE_TWA = 180 // TABLE_TWA_STEP_DEG + 1
+"""The sail table's true wind angles: 0, 5, ..., 180 deg."""
+
+
+@dataclass(frozen=True)
+class AutopilotSettings:
+    """Tuning constants, SI units, shared by every boat of an ensemble.
+
+    Attributes
+    ----------
+    k_p : rudder per heading error, rad/rad.
+    k_d : rudder per yaw rate, rad/(rad/s).
+    wind_time_constant : low-pass time constant of the true-wind estimate, s.
+    tack_hysteresis : how far past the layline (rad) before tacking or gybing.
+    min_tack_interval : least time between two tacks or gybes, s.
+    heel_limit : heel, rad, above which the sail is eased.
+    heel_ease : sail eased per radian of heel beyond heel_limit, rad/rad.
+    arrival_radius : default arrival radius, m.
+    max_leeway_correction : largest angle, rad, by which the bow is turned off the bearing to
+        make the course over ground point at the target.
+    """
+
+    k_p: float = 1.2
+    k_d: float = 2.0
+    wind_time_constant: float = 5.0
+    tack_hysteresis: float = math.radians(3.0)
+    min_tack_interval: float = 15.0
+    heel_limit: float = math.radians(40.0)
+    heel_ease: float = 2.0
+    arrival_radius: float = 10.0
+    max_leeway_correction: float = math.radians(15.0)
+
+    def __post_init__(self):
+        bounds = {"k_p": (0.0, 20.0), "k_d": (0.0, 50.0), "wind_time_constant": (0.01, 600.0),
+                  "tack_hysteresis": (0.0, 0.5), "min_tack_interval": (0.0, 600.0),
+                  "heel_limit": (0.0, math.pi / 2), "heel_ease": (0.0, 100.0),
+                  "arrival_radius": (0.1, 1000.0), "max_leeway_correction": (0.0, 1.0)}
+        for f in fields(self):
+            low, high = bounds[f.name]
+            object.__setattr__(self, f.name, check_real(f.name, getattr(self, f.name), low, high))
+
+    def as_array(self) -> np.ndarray:
+        """Packed for the kernels, in field order."""
+        return np.array([getattr(self, f.name) for f in fields(self)], dtype=np.float64)
+
+
+SETTING_INDEX = {f.name: i for i, f in enumerate(fields(AutopilotSettings))}
+
+
+@dataclass(frozen=True)
+class PolarAngles:
+    """What the autopilot takes from one design's polar, tabulated at ``POLAR_WIND_SPEEDS``.
+
+    beat_angle : (5,) true wind angle, rad, of best upwind VMG
+    run_angle : (5,) true wind angle, rad, of best downwind VMG (pi: run straight)
+    sail : (5, 37) sail angle |delta|, rad, giving the most speed at true wind angles 0..180 deg
+    """
+
+    beat_angle: tuple
+    run_angle: tuple
+    sail: tuple = ()
+
+    def as_row(self) -> np.ndarray:
+        sail = np.asarray(self.sail, dtype=np.float64)
+        if sail.size == 0:
+            sail = np.full((len(POLAR_WIND_SPEEDS), N_TABLE_TWA), math.radians(40.0))
+        return np.concatenate([np.asarray(self.beat_angle, float), np.asarray(self.run_angle, float), sail.ravel()])
+
+
+TABLE_WIDTH = 2 * len(POLAR_WIND_SPEEDS) + len(POLAR_WIND_SPEEDS) * N_TABLE_TWA
+
+
+DEFAULT_ANGLES = PolarAngles(beat_angle=(math.radians(55.0),) * 5, run_angle=(math.radians(150.0),) * 5)
+"""Used only until a polar is computed (tests of the control law itself)."""
+
+
+def interpolate_angle(table_row: np.ndarray, wind_speed) -> tuple:
+    """Beat and run angles at ``wind_speed`` (m/s), linear in the tabulated speeds, clamped."""
+    speeds = np.asarray(POLAR_WIND_SPEEDS)
+    n = len(speeds)
+    beat = np.interp(wind_speed, speeds, table_row[:n])
+    run = np.interp(wind_speed, speeds, table_row[n:])
+    return beat, run
+
+
+def wrap(angle):
+    """Angle wrapped into [-pi, pi)."""
+    return (np.asarray(angle) + math.pi) % (2.0 * math.pi) - math.pi
+
+
+ZONE_DIRECT, ZONE_BEAT, ZONE_RUN = 0, 1, 2
+
+AUTOPILOT_FLOATS = ("target_x", "target_y", "arrival_radius", "heading_setpoint", "last_tack_time",
+                    "wind_est_x", "wind_est_y", "path_length", "max_heel")
+"""Per-boat autopilot quantities, (N,) floats: target m, radius m, heading setpoint rad, time of
+the last tack or gybe s, filtered true-wind estimate m/s (world; (0, 0) until the first
+measurement), path sailed m, max |heel| rad."""
+
+AUTOPILOT_INTS = ("mode", "tack_side", "tacks", "gybes", "zone")
+"""Per-boat autopilot integers: MODE_*, the side of the wind the course lies on (+1: heading
+counter-clockwise of the direction the wind comes from, -1: clockwise), tacks and gybes made, ZONE_*."""
+
+
+def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
+    """One control step of the autopilot for every running boat of a ``NumpyEnsemble``.
+
+    Reads only the instruments (state and the masthead apparent wind), writes the rudder and
+    sail commands and the autopilot's own state. See the module docstring for the algorithm.
+    """
+    from .physics import rotate
+
+    q, boat, s = ens._q, ens.boat, ens.settings_array
+    mode = q["mode"]
+    active = running & (mode != MODE_MANUAL)
+    if not active.any():
+        return
+    x, y, vx, vy, alpha, alpha_dot, beta, beta_dot = ens._y.T
+    wind = ens._wind(t)
+    # --- instruments: apparent wind at the masthead, hull frame ---
+    aw_x, aw_y = rotate(wind[0] - vx, wind[1] - vy, -alpha)
+    aw_y = aw_y - boat.masthead_height * beta_dot
+    # --- true wind from the triangle, filtered ---
+    tw_x, tw_y = rotate(aw_x, aw_y, alpha)
+    tw_x, tw_y = tw_x + vx, tw_y + vy
+    first = (q["wind_est_x"] == 0.0) & (q["wind_est_y"] == 0.0)  # no estimate yet (true wind is never 0)
+    gain = min(1.0, ens.dt / s[SETTING_INDEX["wind_time_constant"]])
+    q["wind_est_x"] = np.where(active, np.where(first, tw_x, q["wind_est_x"] + gain * (tw_x - q["wind_est_x"])),
+                               q["wind_est_x"])
+    q["wind_est_y"] = np.where(active, np.where(first, tw_y, q["wind_est_y"] + gain * (tw_y - q["wind_est_y"])),
+                               q["wind_est_y"])
+    ex, ey = q["wind_est_x"], q["wind_est_y"]
+    wind_from = np.arctan2(-ey, -ex)
+    tws = np.hypot(ex, ey)
+    # --- desired heading ---
+    target = mode == MODE_TARGET
+    bearing = np.arctan2(q["target_y"] - y, q["target_x"] - x)
+    r = wrap(bearing - wind_from)
+    n = len(POLAR_WIND_SPEEDS)
+    speeds = np.asarray(POLAR_WIND_SPEEDS)
+    table = ens.polar_table[ens.setup.design_index]
+    idx = np.clip(np.searchsorted(speeds, tws) - 1, 0, n - 2)
+    frac = np.clip((tws - speeds[idx]) / (speeds[idx + 1] - speeds[idx]), 0.0, 1.0)
+    rows = np.arange(ens.n_boats)
+    beat = table[rows, idx] + frac * (table[rows, idx + 1] - table[rows, idx])
+    run = table[rows, n + idx] + frac * (table[rows, n + idx + 1] - table[rows, n + idx])
+    hyst = s[SETTING_INDEX["tack_hysteresis"]]
+    zone = q["zone"]
+    abs_r = np.abs(r)
+    new_zone = np.where(zone == ZONE_BEAT, np.where(abs_r < beat + hyst, ZONE_BEAT, ZONE_DIRECT),
+               np.where(zone == ZONE_RUN, np.where(abs_r > run - hyst, ZONE_RUN, ZONE_DIRECT),
+               np.where(abs_r < beat, ZONE_BEAT, np.where(abs_r > run, ZONE_RUN, ZONE_DIRECT))))
+    heading_side = np.where(wrap(alpha - wind_from) >= 0.0, 1, -1)
+    side = q["tack_side"]
+    entering = (new_zone != zone) & (new_zone != ZONE_DIRECT)
+    side = np.where(target & entering, heading_side, side)
+    angle = np.where(new_zone == ZONE_BEAT, beat, run)
+    may_turn = (t - q["last_tack_time"]) >= s[SETTING_INDEX["min_tack_interval"]]
+    turn = target & (new_zone != ZONE_DIRECT) & may_turn & (-side * r >= angle - hyst) & ~entering
+    side = np.where(turn, -side, side)
+    q["tacks"] = q["tacks"] + (turn & (new_zone == ZONE_BEAT))
+    q["gybes"] = q["gybes"] + (turn & (new_zone == ZONE_RUN))
+    q["last_tack_time"] = np.where(turn, t, q["last_tack_time"])
+    q["tack_side"] = np.where(target, np.where(new_zone == ZONE_DIRECT, np.where(r >= 0.0, 1, -1), side), side)
+    q["zone"] = np.where(target, new_zone, zone)
+    speed = np.hypot(vx, vy)
+    course = np.where(speed > 0.3, np.arctan2(vy, vx), alpha)
+    # steering straight at the target aims the course over ground, not the bow, at it (leeway)
+    direct = bearing + np.clip(wrap(alpha - course), -s[SETTING_INDEX["max_leeway_correction"]],
+                               s[SETTING_INDEX["max_leeway_correction"]])
+    # never point higher than the beat angle while steering straight
+    direct_twa = wrap(direct - wind_from)
+    direct = np.where(np.abs(direct_twa) < beat, wind_from + np.where(direct_twa >= 0.0, 1.0, -1.0) * beat, direct)
+    heading = np.where(new_zone == ZONE_DIRECT, direct, wind_from + side * angle)
+    heading = np.where(target, heading, q["heading_setpoint"])
+    # --- rudder: PD on heading ---
+    # feed-forward: a rudder aligned with the flow past the stern (the leeway) makes no yaw moment
+    leeway = np.where(speed > 0.3, wrap(course - alpha), 0.0)
+    rudder = leeway - s[SETTING_INDEX["k_p"]] * wrap(heading - alpha) + s[SETTING_INDEX["k_d"]] * alpha_dot
+    q["rudder_cmd"] = np.where(active, np.clip(rudder, -ens.setup.limits.rudder_max, ens.setup.limits.rudder_max),
+                               q["rudder_cmd"])
+    # --- sail: the polar's table at the estimated wind, to leeward, eased for heel ---
+    n_twa = N_TABLE_TWA
+    twa_heading = wrap(alpha - wind_from)
+    u = np.clip(np.abs(twa_heading) / math.radians(TABLE_TWA_STEP_DEG), 0.0, n_twa - 1.0)
+    j = np.minimum(np.floor(u).astype(int), n_twa - 2)
+    g = u - j
+    base = 2 * n
+
+    def cell(si, ji):
+        return table[rows, base + si * n_twa + ji]
+
+    lo = cell(idx, j) + g * (cell(idx, j + 1) - cell(idx, j))
+    hi = cell(idx + 1, j) + g * (cell(idx + 1, j + 1) - cell(idx + 1, j))
+    magnitude = lo + frac * (hi - lo)
+    magnitude = magnitude + s[SETTING_INDEX["heel_ease"]] * np.maximum(np.abs(beta) - s[SETTING_INDEX["heel_limit"]],
+                                                                        0.0)
+    magnitude = np.minimum(magnitude, ens.setup.limits.sail_max)
+    sail = np.where(twa_heading >= 0.0, -magnitude, magnitude)
+    q["sail_cmd"] = np.where(active & target, sail, q["sail_cmd"])

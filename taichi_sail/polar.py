@@ -1,0 +1,199 @@
+"""Polar diagrams: boat speed against true wind angle, from heading-hold runs in steady wind.
+
+Every (design, wind speed, true wind angle, sail angle) combination is one boat of a single
+ensemble launch. Each boat starts at rest on its heading, holds it with the autopilot's
+rudder law (MODE_HEADING) and a fixed sail, and is measured over the last
+``measure`` seconds of ``duration``: speed = |displacement| / measure (0 for a boat pushed
+backwards), and VMG = the displacement along the wind (toward where it comes from) / measure. The polar keeps, per
+point, the sail angle that gives the most speed; the best VMG angles keep the sail that
+gives the most VMG. The sail goes to leeward: delta = -sign(twa) |delta|.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .autopilot import POLAR_WIND_SPEEDS, TABLE_TWA_STEP_DEG, AutopilotSettings, PolarAngles
+from .engine import DEFAULT_DT, RUNNING, EnsembleSetup
+from .params import BoatParams, WindParams
+
+TWA_DEG = tuple(range(0, 181, 5))
+SAIL_DEG = tuple(range(0, 91, 5))
+
+
+@dataclass
+class Polar:
+    """Result for D designs, S wind speeds, A angles.
+
+    speed : (D, S, A) best speed over sail angles, m/s
+    best_sail : (D, S, A) sail angle |delta| giving it, rad
+    vmg : (D, S, A) best VMG toward the wind over sail angles, m/s (negative: downwind)
+    vmg_sail : (D, S, A) |delta| giving the best upwind VMG at each point, rad
+    """
+
+    designs: list
+    wind_speeds: np.ndarray
+    twa: np.ndarray
+    sails: np.ndarray
+    speed: np.ndarray
+    best_sail: np.ndarray
+    vmg_up: np.ndarray
+    vmg_down: np.ndarray
+    status_ok: np.ndarray
+    sail_table: np.ndarray = None
+    """(D, S, A) |delta| of most speed among the sail angles whose heel at the end of the run is
+    within the autopilot's heel limit (all sail angles if none is)."""
+
+    def best_upwind(self, d: int = 0):
+        """Per wind speed: (angle rad, VMG m/s) of the best upwind VMG."""
+        j = np.argmax(self.vmg_up[d], axis=1)
+        return self.twa[j], self.vmg_up[d][np.arange(len(j)), j]
+
+    def best_downwind(self, d: int = 0):
+        """Per wind speed: (angle rad, VMG m/s, positive downwind) of the best downwind VMG."""
+        j = np.argmax(self.vmg_down[d], axis=1)
+        return self.twa[j], self.vmg_down[d][np.arange(len(j)), j]
+
+    def autopilot_angles(self, d: int = 0) -> PolarAngles:
+        """Beat and run angles at POLAR_WIND_SPEEDS (interpolated over this polar's speeds)."""
+        up, _ = self.best_upwind(d)
+        down, _ = self.best_downwind(d)
+        twa_deg = np.degrees(self.twa)
+        grid = np.arange(0, 181, TABLE_TWA_STEP_DEG)
+        per_speed = np.stack([np.interp(grid, twa_deg[twa_deg >= 0], self.sail_table[d, s][twa_deg >= 0])
+                              for s in range(len(self.wind_speeds))])
+        sail = np.stack([np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, per_speed[:, a]) for a in range(len(grid))],
+                        axis=1)
+        return PolarAngles(beat_angle=tuple(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, up)),
+                           run_angle=tuple(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, down)),
+                           sail=tuple(map(tuple, sail)))
+
+
+def compute_polar(designs: Sequence[BoatParams], make_engine, wind_speeds=POLAR_WIND_SPEEDS,
+                  twa_deg=TWA_DEG, sail_deg=SAIL_DEG, duration: float = 180.0, measure: float = 120.0,
+                  dt: float = DEFAULT_DT, settings: AutopilotSettings | None = None, signed: bool = False) -> Polar:
+    """Run the heading-hold grid in one ensemble launch.
+
+    ``make_engine(setup)`` builds the engine. ``signed=True`` also runs negative angles
+    (the other tack), returned as twa in [-180, 180] (for the symmetry check).
+    """
+    designs = list(designs)
+    twa = np.radians(np.asarray(twa_deg, dtype=np.float64))
+    if signed:
+        twa = np.concatenate([-twa[::-1][:-1], twa]) if twa[0] == 0 else np.concatenate([-twa[::-1], twa])
+    sails = np.radians(np.asarray(sail_deg, dtype=np.float64))
+    speeds = np.asarray(wind_speeds, dtype=np.float64)
+    D, S, A, K = len(designs), len(speeds), len(twa), len(sails)
+    grid = np.meshgrid(np.arange(D), np.arange(S), np.arange(A), np.arange(K), indexing="ij")
+    d_i, s_i, a_i, k_i = (g.ravel() for g in grid)
+    n = d_i.size
+    boats = [designs[i] for i in d_i]
+    winds_by_speed = [WindParams(mean=float(v), std=0.0, dir_std=0.0) for v in speeds]
+    winds = [winds_by_speed[i] for i in s_i]
+    setup = EnsembleSetup.build(n, boats, winds, seed=0, dt=dt)
+    ens = make_engine(setup)
+    w = ens.wind_at(0.0)
+    wind_from = np.arctan2(-w[:, 1], -w[:, 0])
+    heading = wind_from + twa[a_i]
+    sail = -np.sign(twa[a_i]) * sails[k_i]
+    sail = np.where(twa[a_i] == 0.0, sails[k_i], sail)
+    ens.set("alpha", heading)
+    ens.set("sail", sail)
+    ens.command(sail=sail)
+    ens.set_heading_hold(heading)
+    settle_steps = int(round((duration - measure) / dt))
+    measure_steps = int(round(measure / dt))
+    ens.advance(settle_steps)
+    x0, y0 = ens.get("x"), ens.get("y")
+    ens.advance(measure_steps)
+    dx, dy = ens.get("x") - x0, ens.get("y") - y0
+    ok = ens.get("status") == RUNNING
+    forward = dx * np.cos(heading) + dy * np.sin(heading) > 0.0
+    speed = np.where(forward, np.hypot(dx, dy) / measure, 0.0)
+    upwind = (dx * np.cos(wind_from) + dy * np.sin(wind_from)) / measure
+    speed = np.where(ok, speed, 0.0).reshape(D, S, A, K)
+    upwind = np.where(ok, upwind, -np.inf).reshape(D, S, A, K)
+    kbest = np.argmax(speed, axis=3)
+    limit = (settings or AutopilotSettings()).heel_limit
+    heel_ok = (np.abs(ens.get("beta")) <= limit).reshape(D, S, A, K)
+    capped = np.where(heel_ok, speed, -1.0)
+    kcapped = np.where(heel_ok.any(axis=3), np.argmax(capped, axis=3), kbest)
+    return Polar(sail_table=sails[kcapped],designs=designs, wind_speeds=speeds, twa=twa, sails=sails,
+                 speed=np.take_along_axis(speed, kbest[..., None], 3)[..., 0],
+                 best_sail=sails[kbest],
+                 vmg_up=upwind.max(axis=3),
+                 vmg_down=np.where(np.isfinite(upwind), -upwind, -np.inf).max(axis=3),
+                 status_ok=ok.reshape(D, S, A, K))
+
+
+# --- the autopilot's cache: one polar per boat design --------------------------------------
+
+def _cache_dir() -> Path:
+    base = os.environ.get("TAICHI_SAIL_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "taichi-sail")
+    return Path(base) / "polar"
+
+
+def _cache_key(design: BoatParams, settings: AutopilotSettings, dt: float) -> str:
+    payload = json.dumps({"boat": design.as_dict(), "k_p": settings.k_p, "k_d": settings.k_d, "dt": dt,
+                          "grid": [POLAR_WIND_SPEEDS, TWA_DEG, SAIL_DEG], "heel_limit": settings.heel_limit,
+                          "version": 3}, sort_keys=True)
+    return hashlib.sha256(payload.encode()).hexdigest()[:24]
+
+
+_memory: dict[str, PolarAngles] = {}
+
+
+def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: AutopilotSettings | None = None,
+                     dt: float = DEFAULT_DT, use_disk: bool = True) -> list[PolarAngles]:
+    """The autopilot's angles for each design, computed once per design and cached
+    (in memory and under ``$TAICHI_SAIL_CACHE`` or ``~/.cache/taichi-sail/polar``).
+    Designs not cached are computed together in one ensemble launch."""
+    settings = settings or AutopilotSettings()
+    keys = [_cache_key(d, settings, dt) for d in designs]
+    missing = []
+    for d, k in zip(designs, keys):
+        if k in _memory:
+            continue
+        path = _cache_dir() / f"{k}.json"
+        if use_disk and path.is_file():
+            try:
+                data = json.loads(path.read_text())
+                _memory[k] = PolarAngles(tuple(data["beat_angle"]), tuple(data["run_angle"]),
+                                         tuple(map(tuple, data["sail"])))
+                continue
+            except (OSError, ValueError, KeyError):
+                pass
+        if d not in missing:
+            missing.append(d)
+    if missing:
+        polar = compute_polar(missing, make_engine, dt=dt, settings=settings)
+        for i, d in enumerate(missing):
+            k = _cache_key(d, settings, dt)
+            _memory[k] = polar.autopilot_angles(i)
+            if use_disk:
+                try:
+                    _cache_dir().mkdir(parents=True, exist_ok=True)
+                    tmp = _cache_dir() / f".{k}.{os.getpid()}.tmp"
+                    tmp.write_text(json.dumps({"beat_angle": list(_memory[k].beat_angle),
+                                               "run_angle": list(_memory[k].run_angle),
+                                               "sail": [list(r) for r in _memory[k].sail], "boat": d.as_dict()}))
+                    os.replace(tmp, _cache_dir() / f"{k}.json")
+                except OSError:
+                    pass  # a read-only home only costs recomputation
+    return [_memory[k] for k in keys]
+
+
+def degrees(a) -> np.ndarray:
+    return np.degrees(np.asarray(a))
+
+
+__all__ = ["Polar", "compute_polar", "autopilot_angles", "TWA_DEG", "SAIL_DEG", "math"]
