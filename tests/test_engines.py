@@ -193,6 +193,7 @@ def test_taichi_state_is_one_array_per_quantity_and_set_round_trips(taichi):
 
 
 def test_refusing_an_absent_arch_leaves_the_running_runtime_alone():
+    """A refused arch must not reset the CPU runtime already in use (it did before commit 9e5a88b)."""
     code = textwrap.dedent("""
         from taichi_sail import runtime
         from taichi_sail.errors import ArchUnavailableError
