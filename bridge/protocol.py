@@ -463,10 +463,12 @@ class Protocol:
         if up is None or mtype != 0:
             self._mission_ack(peer, msg, "MAV_MISSION_ERROR", mtype)
             return
+        if msg.seq == len(up["items"]) - 1:  # the item we have just stored, resent: ask again for the next
+            self._request_next(peer, now)
+            return
         if msg.seq != len(up["items"]):
             self._mission_ack(peer, msg, "MAV_MISSION_INVALID_SEQUENCE")
-            if msg.seq > len(up["items"]):
-                self._request_next(peer, now)
+            self._request_next(peer, now)
             return
         problem = self.vehicle.check_item(item)
         if problem is not None:

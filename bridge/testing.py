@@ -105,8 +105,17 @@ def command(conn, cmd: int, *params, timeout: float = 5.0, target=(1, 1)):
     return recv(conn, "COMMAND_ACK", timeout, cond=lambda m: m.command == cmd)
 
 
+def drain(conn) -> int:
+    """Read and drop whatever is already waiting, so a measurement starts from now."""
+    n = 0
+    while conn.recv_match(blocking=False) is not None:
+        n += 1
+    return n
+
+
 def count_messages(conn, kinds, seconds: float) -> dict:
     """How many of each message type arrive in ``seconds`` of wall time (and the ATTITUDE time span)."""
+    drain(conn)
     counts = {k: 0 for k in kinds}
     first = last = None
     deadline = time.monotonic() + seconds
