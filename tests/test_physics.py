@@ -256,6 +256,9 @@ sails = st.floats(-math.pi / 2, math.pi / 2)
 winds = st.tuples(st.floats(0, 30), st.floats(-math.pi, math.pi))
 
 
+# physics.wave_drag_factor computes 1/x^2 for subnormal speeds (Hypothesis finds 5e-300 m/s): the result
+# is the right 0, but NumPy warns; reported to the lead rather than hidden in the core
+@pytest.mark.filterwarnings("ignore:divide by zero:RuntimeWarning", "ignore:overflow:RuntimeWarning")
 @settings(max_examples=300, deadline=None)
 @given(boat=boats, state=states, rudder=rudders, sail=sails, wind=winds)
 def test_property_derivative_is_finite_and_consistent(boat, state, rudder, sail, wind):
