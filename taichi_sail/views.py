@@ -312,13 +312,17 @@ class Canvas:
 
     @classmethod
     def fit(cls, width: int, height: int, bounds, margin: float = 24.0, bottom_extra: float = 0.0,
-            title: str = "") -> Canvas:
-        """A canvas whose scale fits ``bounds`` (xmin, xmax, ymin, ymax) m inside the margins, centred."""
+            title: str = "", valign: str = "center") -> Canvas:
+        """A canvas whose scale fits ``bounds`` (xmin, xmax, ymin, ymax) m inside the margins,
+        centred across; up and down centred, or at the bottom (``valign='bottom'``)."""
         xmin, xmax, ymin, ymax = bounds
         avail_w, avail_h = width - 2 * margin, height - 2 * margin - bottom_extra
         scale = min(avail_w / max(xmax - xmin, 1e-9), avail_h / max(ymax - ymin, 1e-9))
         x0 = (xmin + xmax) / 2 - width / 2 / scale
-        y0 = (ymin + ymax) / 2 + (margin + avail_h / 2) / scale
+        if valign == "bottom":
+            y0 = ymin + (margin + avail_h) / scale
+        else:
+            y0 = (ymin + ymax) / 2 + (margin + avail_h / 2) / scale
         return cls(width, height, scale, x0, y0, title)
 
     def px(self, a: float, b: float) -> tuple[float, float]:
@@ -425,7 +429,7 @@ def side_view(p: BoatParams, width: int = 640, height: int = 440, fixed_frame: b
     in the seed's ranges (the browser app, so a longer boat is drawn longer)."""
     shapes = side_geometry(p)
     bounds = envelope("side") if fixed_frame else _bounds(shapes.values())
-    c = Canvas.fit(width, height, bounds, margin=22, bottom_extra=34, title="side view")
+    c = Canvas.fit(width, height, bounds, margin=22, bottom_extra=34, title="side view", valign="bottom")
     order = ("sail", "boom", "mast", "rudder_stock", "hull", "keel", "ballast", "rudder")
     for name in order:
         c.shape(name, shapes[name])
@@ -441,21 +445,27 @@ def side_view(p: BoatParams, width: int = 640, height: int = 440, fixed_frame: b
 
 
 def front_view(p: BoatParams, roll: float = 0.0, width: int = 300, height: int = 440,
-               fixed_frame: bool = False) -> str:
-    """Front view SVG (seed section 4.2), to scale, seen from ahead; heeled by ``roll`` (rad)."""
+               fixed_frame: bool = False, heel_room: float = 0.0) -> str:
+    """Front view SVG (seed section 4.2), to scale, seen from ahead; heeled by ``roll`` (rad).
+
+    ``fixed_frame`` uses one scale for every boat in the seed's ranges; ``heel_room`` (rad)
+    widens the frame so a heel up to that angle stays inside it (the live view while sailing).
+    """
     shapes = front_geometry(p, roll)
     if fixed_frame:
         xmin, xmax, ymin, ymax = envelope("front")
-        half = max(abs(xmin), abs(xmax))
-        if roll != 0.0:
-            half = max(half, ymax * abs(math.sin(roll)) + half)
-        bounds = (-half, half, ymin, ymax)
     else:
-        bounds = _bounds(shapes.values())
-        if roll != 0.0:
-            half = max(abs(bounds[0]), abs(bounds[1]))
-            bounds = (-half, half, bounds[2], bounds[3])
-    c = Canvas.fit(width, height, bounds, margin=22, bottom_extra=34, title="front view")
+        xmin, xmax, ymin, ymax = _bounds(front_geometry(p, 0.0).values())
+    half = max(abs(xmin), abs(xmax))
+    room = max(abs(heel_room), abs(roll))
+    if room > 0.0:
+        # a point (y, z) of the upright section stays within |y'| <= |y| cos + |z| sin
+        c, s = math.cos(min(room, math.pi / 2)), math.sin(min(room, math.pi / 2))
+        reach = max(abs(ymin), abs(ymax))
+        ymin -= half * s  # the low corner of the hull section dips by (W / 2) sin(beta)
+        half = half * c + reach * s
+    bounds = (-half, half, ymin, ymax)
+    c = Canvas.fit(width, height, bounds, margin=22, bottom_extra=34, title="front view", valign="bottom")
     for name in ("sail", "mast", "hull", "keel", "ballast", "rudder"):
         c.shape(name, shapes[name])
     _water(c, c.x0, c.x0 + width / c.scale, c.y0)
@@ -535,7 +545,10 @@ def top_view(p: BoatParams, state: Mapping[str, float] | None = None, target: tu
     for name in boat_names:
         c.shape(name, shapes[name])
     if detail and p.length * c.scale < 60:
-        _detail_inset(c, p, state, width, height)
+        avoid = [c.px(float(state["x"]), float(state["y"]))] + [c.px(*q) for q in track[:: max(1, len(track) // 200)]]
+        if target is not None:
+            avoid.append(c.px(*target))
+        _detail_inset(c, p, state, width, height, avoid)
     if wind is not None:
         speed = math.hypot(*wind)
         c.add(_arrow(44, 44, wind[0], -wind[1], 34, COLORS["wind"], "wind_arrow", f"wind {speed:.1f} m/s"))
@@ -565,16 +578,24 @@ def _grid(c: Canvas) -> None:
           f'{"".join(parts)}</g>')
 
 
-def _detail_inset(c: Canvas, p: BoatParams, state: Mapping[str, float], width: int, height: int) -> None:
-    """The boat magnified in a box at the bottom left, same orientation (the main chart is to scale too)."""
+def _detail_inset(c: Canvas, p: BoatParams, state: Mapping[str, float], width: int, height: int,
+                  avoid: Sequence[tuple[float, float]] = ()) -> None:
+    """The boat magnified in a box, same orientation (the main chart is to scale too), in the
+    bottom or top-right corner farthest from the pixels in ``avoid`` (boat, track, target)."""
     size = 150
+    corners = [(10, height - size - 30), (width - size - 10, height - size - 36), (width - size - 10, 10)]
+
+    def clearance(corner):
+        cx, cy = corner[0] + size / 2, corner[1] + size / 2
+        return min((math.hypot(u - cx, v - cy) for u, v in avoid), default=1e9)
+
+    ox, oy = max(corners, key=clearance)
     reach = max(p.length / 2 + RUDDER_DRAWN_LENGTH, boom_length(p)) + 0.5
     x, y = float(state["x"]), float(state["y"])
     inner = Canvas.fit(size, size, (x - reach, x + reach, y - reach, y + reach), margin=6)
     geo = boat_top_geometry(p, state)
     for name in ("hull", "rudder", "sail", "boom", "mast", "mast_top"):
         inner.shape(name, geo[name], id_prefix="detail_")
-    ox, oy = 10, height - size - 30
     c.add(f'<g data-part="detail" data-scale="{_mfmt(inner.scale)}" transform="translate({ox},{oy})">'
           f'<rect x="0" y="0" width="{size}" height="{size}" fill="#f6fafd" stroke="#9ab" rx="4"/>'
           + "".join(inner.items)

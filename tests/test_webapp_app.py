@@ -153,6 +153,11 @@ def test_websocket_session_sails_and_a_bad_setup_is_not_half_applied(server):
         body = ens.json()
         assert body["boats"] == 6 and len(body["status"]) == 6 and 'data-tracks="6"' in body["fan"]
         assert body["arrived"] == len(body["arrival_times"])
+        assert all(0 < t <= 30.0 + 1e-9 for t in body["arrival_times"])
+        auto = httpx.post(f"{server}/api/sessions/{sid}/ensemble", timeout=60,
+                          json={"ensemble_boats": 4, "ensemble_duration": 20, "ensemble_steering": "autopilot"})
+        assert auto.status_code == 200 and auto.json()["steering_asked"] == "autopilot"
+        assert auto.json()["autopilot"] == first["autopilot_available"]
         assert httpx.post(f"{server}/api/sessions/{sid}/ensemble", json={"ensemble_boats": 0}).status_code == 422
     assert wait_for(lambda: sid not in json.dumps(health(server)) and True, timeout=5)
     h = health(server)
@@ -328,8 +333,31 @@ def test_ensemble_panel_draws_the_fan_and_the_histogram(page):
     assert "[1, 200]" in page.inner_text("#msg-ensemble_boats")
     page.fill("#ensemble_boats", "12")
     page.fill("#ensemble_duration", "60")
+    page.select_option("#ensemble_steering", "fixed")
     page.click("#run-ensemble")
     page.wait_for_selector("#fan-view svg", timeout=60000)
     assert page.get_attribute("#fan-view svg", "data-tracks") == "12"
     assert page.get_attribute("#histogram-view svg", "data-boats") == "12"
+    assert "fixed controls" in page.inner_text("#ensemble-note")
     shot(page.locator("#ensemble"), "webapp-ensemble.png")
+
+
+@pytest.mark.browser
+def test_autopilot_mode_steers_by_itself_or_says_it_is_not_there(page):
+    if page.is_disabled("#mode-autopilot"):
+        assert "manual only" in page.inner_text("#mode-note")
+        return
+    page.check("#mode-autopilot")
+    page.wait_for_function("document.body.dataset.mode === 'autopilot'", timeout=5000)
+    page.fill("#target_x", "-200")
+    page.fill("#target_y", "-100")
+    page.select_option("#speed", "20")
+    page.click("#run")
+    page.wait_for_function("Number(document.body.dataset.t) > 20", timeout=10000)
+    assert page.evaluate("document.body.dataset.mode") == "autopilot"
+    rudder_cmd = float(page.evaluate("document.body.dataset.rudderCmd"))
+    sail_cmd = float(page.evaluate("document.body.dataset.sailCmd"))
+    assert abs(rudder_cmd) > 1e-6 or abs(sail_cmd - math.pi / 4) > 1e-6  # set by the autopilot, not the sliders
+    start = math.hypot(-200, -100)
+    assert float(page.inner_text("#ro-distance").split()[0]) < start - 20  # closing on the target
+    shot(page.locator("#top-view"), "webapp-top-view-autopilot.png")

@@ -95,7 +95,8 @@ class Session:
         top = views.top_view(setup.boat, snap, target=target, track=snap["track"],
                              wind=(snap["wind_x"], snap["wind_y"]), arrival_radius=setup.arrival_radius,
                              width=640, height=480, label=f"t = {snap['t']:.1f} s, {snap['status']}")
-        front = views.front_view(setup.boat, roll=snap["beta"], fixed_frame=True, width=260, height=380)
+        front = views.front_view(setup.boat, roll=snap["beta"], fixed_frame=True, heel_room=math.pi / 6,
+                                   width=260, height=380)
         msg = {"type": "frame", "running": self.running, "status": snap["status"], "mode": snap["mode"],
                "speed": self.speed, "readouts": readouts, "top": top, "front": front,
                "rudder_cmd": snap["rudder_cmd"], "sail_cmd": snap["sail_cmd"], "tacks": snap["tacks"],
@@ -260,7 +261,7 @@ def create_app(arch: str = "cpu", precision: str = "f64") -> Starlette:
         if s is None:
             return JSONResponse({"errors": {"session": "no such session"}}, 404)
         try:
-            n, duration = parse_ensemble(await body(request))
+            n, duration, steering = parse_ensemble(await body(request))
         except Invalid as exc:
             return invalid(exc)
         if s.ensemble_busy:
@@ -268,9 +269,9 @@ def create_app(arch: str = "cpu", precision: str = "f64") -> Starlette:
         s.ensemble_busy = True
         t0 = time.monotonic()
         try:
-            snap = s.last_snapshot
-            gen = await sim.run(run_ensemble, sim, s.boat.setup, n, duration, snap["mode"], snap["rudder_cmd"],
-                                snap["sail_cmd"])
+            # fixed controls are the manual sliders' commands (what the tab's boat is given)
+            rudder, sail = s.boat.rudder_cmd, s.boat.sail_cmd
+            gen = await sim.run(run_ensemble, sim, s.boat.setup, n, duration, steering, rudder, sail)
 
             def step(g):
                 try:
@@ -287,13 +288,13 @@ def create_app(arch: str = "cpu", precision: str = "f64") -> Starlette:
         setup = s.boat.setup
         tracks = [tr[:: max(1, len(tr) // 400)] + [tr[-1]] for tr in result["tracks"]]
         how = "autopilot" if result["autopilot"] else (
-            f"fixed controls: rudder {math.degrees(snap['rudder_cmd']):.0f} deg, sail "
-            f"{math.degrees(snap['sail_cmd']):.0f} deg")
+            f"fixed controls: rudder {math.degrees(rudder):.0f} deg, sail {math.degrees(sail):.0f} deg")
         label = f"{n} boats, {result['t_end']:.0f} s, {how}"
         return JSONResponse({
             "fan": views.fan_view(tracks, setup.target, setup.arrival_radius, result["arrived"], label=label),
             "histogram": views.histogram_view(result["arrival_times"], n),
             "arrived": len(result["arrival_times"]), "boats": n, "autopilot": result["autopilot"],
+            "steering_asked": steering,
             "arrival_times": result["arrival_times"], "status": result["status"],
             "wall_s": time.monotonic() - t0,
         })

@@ -163,7 +163,8 @@ def parse_boat_only(data) -> BoatParams:
     return boat
 
 
-def parse_ensemble(data) -> tuple[int, float]:
+def parse_ensemble(data) -> tuple[int, float, str]:
+    """(boats, duration s, steering 'autopilot' | 'fixed') of the ensemble panel, or ``Invalid``."""
     if not isinstance(data, dict):
         raise Invalid({"request": "the request body must be a JSON object"})
     errors: dict[str, str] = {}
@@ -174,6 +175,9 @@ def parse_ensemble(data) -> tuple[int, float]:
                               ENSEMBLE_MAX_DURATION)
     except ParameterError as exc:
         errors["ensemble_duration"] = str(exc)
+    steering = data.get("ensemble_steering", "autopilot")
+    if steering not in ("autopilot", "fixed"):
+        errors["ensemble_steering"] = str(ParameterError("ensemble_steering", steering, "'autopilot' or 'fixed'"))
     if errors:
         raise Invalid(errors)
-    return n, duration
+    return n, duration, steering

@@ -146,6 +146,9 @@ function onFrame(m) {
   document.body.dataset.t = r.t_s;
   document.body.dataset.running = m.running;
   document.body.dataset.status = m.status;
+  document.body.dataset.mode = m.mode;
+  document.body.dataset.rudderCmd = m.rudder_cmd;
+  document.body.dataset.sailCmd = m.sail_cmd;
 }
 
 function connect() {
@@ -230,15 +233,18 @@ async function runEnsemble() {
   if (!state.session) return;
   $("run-ensemble").disabled = true;
   $("ensemble-note").textContent = "running…";
-  const body = { ensemble_boats: rawValue("ensemble_boats"), ensemble_duration: rawValue("ensemble_duration") };
+  const body = { ensemble_boats: rawValue("ensemble_boats"), ensemble_duration: rawValue("ensemble_duration"),
+    ensemble_steering: $("ensemble_steering").value };
   try {
     const { status, data } = await postJSON(`/api/sessions/${state.session}/ensemble`, body);
-    showErrors(data.errors || {}, ["ensemble_boats", "ensemble_duration"]);
+    showErrors(data.errors || {}, ["ensemble_boats", "ensemble_duration", "ensemble_steering"]);
     if (status === 200) {
       $("fan-view").innerHTML = data.fan;
       $("histogram-view").innerHTML = data.histogram;
       $("ensemble-note").textContent = `${data.arrived} of ${data.boats} arrived ` +
-        `(${data.autopilot ? "autopilot" : "fixed controls"}; ${data.wall_s.toFixed(1)} s)`;
+        `(${data.autopilot ? "autopilot" : "fixed controls"}` +
+        `${data.steering_asked === "autopilot" && !data.autopilot ? ": no autopilot in this engine yet" : ""}; ` +
+        `${data.wall_s.toFixed(1)} s)`;
     } else {
       $("ensemble-note").textContent = "";
     }
