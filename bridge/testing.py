@@ -14,6 +14,7 @@ import threading
 import time
 
 from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 LINK_LINE = re.compile(r"bridge: link (tcpin|udpin|udpout):([^:]+):(\d+)")
 
@@ -131,3 +132,32 @@ def count_messages(conn, kinds, seconds: float) -> dict:
             last = m.time_boot_ms
     counts["attitude_span_s"] = (last - first) / 1000.0 if first is not None else 0.0
     return counts
+
+
+def upload(conn, waypoints, home, mission_type=0, use_int=True):
+    """Upload home + waypoints ((lat, lon) deg) and return the final MISSION_ACK type."""
+    items = [home] + list(waypoints)
+    conn.mav.mission_count_send(1, 1, len(items), mission_type)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        m = recv(conn, ["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], 2)
+        if m is None:
+            continue
+        if m.get_type() == "MISSION_ACK":
+            return m.type
+        lat, lon = items[m.seq]
+        conn.mav.mission_item_int_send(1, 1, m.seq, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                       mavlink.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, int(lat * 1e7), int(lon * 1e7),
+                                       0, mission_type)
+    return None
+
+
+def download(conn, mission_type=0):
+    conn.mav.mission_request_list_send(1, 1, mission_type)
+    count = recv(conn, "MISSION_COUNT", 3).count
+    items = []
+    for seq in range(count):
+        conn.mav.mission_request_int_send(1, 1, seq, mission_type)
+        items.append(recv(conn, "MISSION_ITEM_INT", 3, cond=lambda m, s=seq: m.seq == s))
+    conn.mav.mission_ack_send(1, 1, 0, mission_type)
+    return items
