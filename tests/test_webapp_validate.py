@@ -81,3 +81,33 @@ def test_pilot_adapter_drives_the_engine_autopilot_where_it_exists():
     assert ens.get("target_x").tolist() == [30.0, 30.0] and ens.get("arrival_radius").tolist() == [12.0, 12.0]
     assert pilot.engage(False, (30.0, -120.0), 12.0) is False
     assert pilot.tacks() == 0
+
+
+def _ui(*args, timeout=60):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "webapp", *args], capture_output=True, text=True, timeout=timeout)
+
+
+def test_ui_refuses_a_port_in_use_and_a_bad_port_with_exit_2():
+    import socket
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen(1)
+        port = busy.getsockname()[1]
+        proc = _ui("--port", str(port))
+    assert proc.returncode == 2 and "Address already in use" in proc.stderr and "Traceback" not in proc.stderr
+    proc = _ui("--port", "70000")
+    assert proc.returncode == 2 and "--port: 70000 is not accepted" in proc.stderr
+
+
+def test_ui_with_an_absent_backend_is_a_plain_error():
+    import subprocess
+
+    try:
+        proc = _ui("--arch", "vulkan", "--port", "0", timeout=30)
+    except subprocess.TimeoutExpired:  # it started serving (and was killed): a Vulkan device is here
+        pytest.skip("this machine has a Vulkan device")
+    assert proc.returncode == 2 and "arch 'vulkan'" in proc.stderr and "Traceback" not in proc.stderr

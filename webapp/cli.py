@@ -15,7 +15,8 @@ def register(sub) -> None:
                                    "small ensemble. Each browser tab sails its own boat.")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     p.add_argument("--port", type=integer, default=8000, help="TCP port (default 8000; 0 picks a free one)")
-    p.add_argument("--arch", choices=("cpu", "cuda", "vulkan"), default="cpu", help="Taichi backend (default cpu)")
+    p.add_argument("--arch", choices=("cpu", "cuda", "vulkan"), default="cpu",
+                   help="Taichi backend (default cpu; an absent one is an error, exit 2)")
     p.add_argument("--precision", choices=("f64", "f32"), default="f64", help="Taichi float width (default f64)")
     p.add_argument("--log-level", default="warning", choices=("critical", "error", "warning", "info", "debug"),
                    help="uvicorn log level (default warning)")
@@ -41,12 +42,20 @@ def run(args) -> int:
     import uvicorn
 
     from .server import create_app
+    from .sim import SimThread
 
     sock = _bind(args.host, args.port)
+    sim = SimThread(args.arch, args.precision)
+    try:
+        sim.start_blocking()  # Taichi up and the kernel compiled before the URL is printed
+    except BaseException:
+        sim.shutdown()
+        sock.close()
+        raise
     host, port = sock.getsockname()[:2]
     shown = f"[{host}]" if ":" in host else host
     print(f"taichi-sail ui: serving on http://{shown}:{port}/ (Ctrl-C to stop)", flush=True)
-    config = uvicorn.Config(create_app(args.arch, args.precision), log_level=args.log_level, ws="auto",
+    config = uvicorn.Config(create_app(sim=sim), log_level=args.log_level, ws="auto",
                             lifespan="on")
     server = uvicorn.Server(config)
     try:

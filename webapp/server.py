@@ -177,13 +177,15 @@ class Session:
             await self.sim.run(self.boat.close)
 
 
-def create_app(arch: str = "cpu", precision: str = "f64") -> Starlette:
-    sim = SimThread(arch, precision)
+def create_app(arch: str = "cpu", precision: str = "f64", sim: SimThread | None = None) -> Starlette:
+    """The app. ``sim``: a SimThread, perhaps already started (the CLI starts it first, so a bad
+    --arch is a plain error before the server listens); otherwise it starts at app start-up."""
+    sim = sim or SimThread(arch, precision)
     sessions: dict[str, Session] = {}
 
     @contextlib.asynccontextmanager
     async def lifespan(app):
-        app.state.taichi = await sim.start()
+        app.state.taichi = sim.settings if sim.started else await sim.start()
         yield
         for s in list(sessions.values()):
             await s.close()

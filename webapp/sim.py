@@ -34,6 +34,7 @@ class SimThread:
         self.arch, self.precision = arch, precision
         self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="taichi-sim")
         self.ident: int | None = None
+        self.settings: dict | None = None
         self.calls = 0
         self.threads_seen: set[int] = set()
 
@@ -51,20 +52,30 @@ class SimThread:
         if threading.get_ident() != self.ident:
             raise RuntimeError("Taichi called off the simulation thread")
 
+    def _init(self) -> dict:
+        from taichi_sail import runtime
+        from taichi_sail.taichi_engine import TaichiEnsemble
+
+        self.ident = threading.get_ident()
+        settings = runtime.init(self.arch, self.precision)
+        ens = TaichiEnsemble(EnsembleSetup.build(1))
+        ens.advance(1)  # compiles the kernel now rather than on the first tab's first step
+        ens.get("x")
+        self.settings = settings
+        return settings
+
+    def start_blocking(self) -> dict:
+        """Initialise Taichi on the thread and compile the kernel (a one-step warm-up); waits.
+        Raises what ``runtime.init`` raises (ArchUnavailableError for an absent backend)."""
+        return self._pool.submit(self._call, self._init).result()
+
     async def start(self) -> dict:
-        """Initialise Taichi on the thread and compile the kernel with a one-step warm-up."""
-        def init():
-            from taichi_sail import runtime
-            from taichi_sail.taichi_engine import TaichiEnsemble
+        """``start_blocking`` from the event loop."""
+        return await self.run(self._init)
 
-            self.ident = threading.get_ident()
-            settings = runtime.init(self.arch, self.precision)
-            ens = TaichiEnsemble(EnsembleSetup.build(1))
-            ens.advance(1)
-            ens.get("x")
-            return settings
-
-        return await self.run(init)
+    @property
+    def started(self) -> bool:
+        return self.ident is not None
 
     def shutdown(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
