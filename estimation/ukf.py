@@ -167,10 +167,13 @@ class WindUKF:
     max_dt = 0.1
     gate_prob = 0.99999
     """Readings whose NIS exceeds this chi-square quantile are skipped as outliers."""
+    gate_after = 20
+    """No gating of a sensor before this many of its readings have been used (the start may
+    be deliberately wrong)."""
     reopen_after = 10
     """After this many outliers in a row from one sensor the filter, not the sensor, is taken
-    to be wrong: the wind covariance goes back to its start value and the next reading is
-    used ungated (a gate alone can lock a filter out of the data that would correct it)."""
+    to be wrong: the start covariance is added to P and the next reading is used ungated
+    (a gate alone can lock a filter out of the data that would correct it)."""
 
     def __init__(self, boat: BoatParams, noise: SensorNoise, x0: np.ndarray, P0: np.ndarray, t0: float = 0.0,
                  alpha: float = 0.5, beta: float = 2.0, kappa: float = 0.0):
@@ -189,11 +192,12 @@ class WindUKF:
         self.nis: dict[str, list] = {k: [] for k in KINDS}
         self.controls = np.array([0.0, math.pi / 4.0])
         self.consecutive_outliers = {k: 0 for k in KINDS}
-        i = list(self.wind_idx)
-        self.P_wind0 = self.ukf.P[np.ix_(i, i)].copy()
+        self.P0 = self.ukf.P.copy()
 
     # --- to be provided ---
     measurements: dict = {}
+    init_from: dict = {}
+    """kind -> [(state index, reading column)] set from the first reading of that kind."""
     q_wind_default = 0.02
 
     @property
@@ -251,6 +255,11 @@ class WindUKF:
         m = self.measurements.get(kind)
         if m is None:
             return False
+        if h.accepted[kind] == 0 and kind in self.init_from:
+            # the first reading of a sensor that measures states directly sets them: a boat's
+            # heading is not known in advance, and a 200 deg error is no start for a UKF
+            for state_i, z_i in self.init_from[kind]:
+                self.ukf.x[state_i] = z[z_i]
         ok = self._update(kind, z, m)
         if ok:
             h.accepted[kind] += 1
@@ -295,7 +304,7 @@ class WindUKF:
             self._reset(x_old, p_old, inflate=1.0)
             return False
         self.nis[kind].append((self.t, nis))
-        if nis > chi2.ppf(self.gate_prob, len(z)):
+        if nis > chi2.ppf(self.gate_prob, len(z)) and self.health.accepted[kind] >= self.gate_after:
             self.consecutive_outliers[kind] += 1
             u.x, u.P = x_old, p_old
             if self.consecutive_outliers[kind] <= self.reopen_after:
@@ -303,8 +312,7 @@ class WindUKF:
                 return False
             self.health.gate_reopened += 1
             self.consecutive_outliers[kind] = 0
-            i = list(self.wind_idx)
-            u.P[np.ix_(i, i)] = np.maximum(u.P[np.ix_(i, i)], self.P_wind0)
+            u.P = u.P + self.P0
             u.sigmas_f = u.points_fn.sigma_points(u.x, u.P)
             try:
                 u.update(z, R=R, hx=m.hx)
@@ -404,6 +412,7 @@ class MastheadUKF(WindUKF):
             "imu": Measurement(lambda x: np.array([x[5], x[7], x[6]])),
             "wind": Measurement(self._h_wind, angle_idx=(1,)),
         }
+        self.init_from = {"gnss": [(2, 2), (3, 3)], "compass": [(4, 0)], "imu": [(5, 0), (7, 1), (6, 2)]}
 
     def _h_wind(self, x):
         ax, ay = x[0] - x[2], x[1] - x[3]
@@ -461,6 +470,8 @@ class DynamicsUKF(WindUKF):
             "compass": Measurement(lambda x: x[4:5], angle_idx=(0,)),
             "imu": Measurement(lambda x: np.array([x[5], x[7], x[6]])),
         }
+        self.init_from = {"gnss": [(0, 0), (1, 1), (2, 2), (3, 3)], "compass": [(4, 0)],
+                          "imu": [(5, 0), (7, 1), (6, 2)]}
 
     def fx_batch(self, sigmas, dt):
         n_sub = max(1, int(math.ceil(dt / self.substep - 1e-9)))
