@@ -148,9 +148,10 @@ def run(args) -> int:
         sim = vehicle.boot_time()
         log(f"stopped after {stats['wall_s']:.1f} s wall, {sim:.1f} s simulated "
             f"({sim / max(stats['wall_s'], 1e-9):.3f}x), {stats['late_ticks']} late ticks of {stats['ticks']}, "
-            f"{stats['dropped_sim_s']:.2f} s of simulation dropped; messages {c['messages']}, bad data "
-            f"{c['bad_data']}, rejected unsigned {c['unsigned_rejected']}, badly signed {c['badsig_rejected']}, "
-            f"other systems {c['other_system']}, param lists coalesced {c['param_list_coalesced']}")
+            f"{stats['dropped_sim_s']:.2f} s of simulation dropped; reads {c['reads']}, messages {c['messages']}, "
+            f"bad data {c['bad_data']}, rejected unsigned {c['unsigned_rejected']}, "
+            f"badly signed {c['badsig_rejected']}, other systems {c['other_system']}, "
+            f"param lists coalesced {c['param_list_coalesced']}")
     finally:
         for link in links:
             link.close()

@@ -159,7 +159,7 @@ class Protocol:
         self.enc = mavlink.MAVLink(None, sysid, COMPONENT_ID)
         self.link_ids = 0
         self.counters = {"bad_data": 0, "unsigned_rejected": 0, "badsig_rejected": 0, "other_system": 0,
-                         "param_list_coalesced": 0, "statustext_dropped": 0, "messages": 0}
+                         "param_list_coalesced": 0, "statustext_dropped": 0, "messages": 0, "reads": 0}
         self._sig_reported = (0, 0)
         self._sig_report_time = -1e9
         self._text_budget = float(STATUSTEXT_PER_SECOND)
@@ -190,6 +190,7 @@ class Protocol:
 
     def receive(self, peer: Peer, data: bytes, now: float) -> None:
         """Parse bytes from a peer (a whole datagram, or a chunk of a TCP stream) and handle them."""
+        self.counters["reads"] += 1
         if peer.datagram:  # one datagram, one parse: never join a frame across datagrams
             peer.mav.buf = bytearray()
             peer.mav.buf_index = 0

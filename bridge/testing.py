@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import re
+import socket
 import subprocess
 import sys
 import threading
@@ -161,3 +162,72 @@ def download(conn, mission_type=0):
         items.append(recv(conn, "MISSION_ITEM_INT", 3, cond=lambda m, s=seq: m.seq == s))
     conn.mav.mission_ack_send(1, 1, 0, mission_type)
     return items
+
+
+def garbage_packets(seed: int, n: int = 2000) -> list[bytes]:
+    """A seeded mix of what must not upset the vehicle: random bytes, frames with bad CRCs,
+    truncated frames, unknown message ids, MAVLink 1 frames and commands for other systems."""
+    import random
+
+    rng = random.Random(seed)
+    enc = mavlink.MAVLink(None, 200, 1)
+    good = [enc.command_long_encode(7, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(enc),      # for system 7
+            enc.param_set_encode(9, 1, b"BOAT_LENGTH", 11.0, 9).pack(enc),              # for system 9
+            enc.heartbeat_encode(6, 8, 0, 0, 0, 3).pack(enc)]
+    out = []
+    for i in range(n):
+        kind = i % 6
+        if kind == 0:
+            out.append(bytes(rng.getrandbits(8) for _ in range(rng.randint(1, 280))))
+        elif kind == 1:  # a real frame with one payload byte flipped: bad CRC
+            f = bytearray(enc.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(enc))
+            f[10 + rng.randrange(len(f) - 12)] ^= 1 << rng.randrange(8)
+            out.append(bytes(f))
+        elif kind == 2:  # truncated
+            f = enc.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(enc)
+            out.append(f[:rng.randint(1, len(f) - 1)])
+        elif kind == 3:  # unknown message id with a well-formed header
+            payload = bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 40)))
+            msgid = rng.choice([60000, 12345, 999999 & 0xFFFFFF])
+            hdr = bytes([0xFD, len(payload), 0, 0, i & 255, 200, 1, msgid & 255, (msgid >> 8) & 255, msgid >> 16])
+            out.append(hdr + payload + bytes([rng.getrandbits(8), rng.getrandbits(8)]))
+        elif kind == 4:  # MAVLink 1 magic with nonsense
+            tail = bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 60)))
+            out.append(bytes([0xFE, rng.randint(0, 255)]) + tail)
+        else:
+            out.append(rng.choice(good))
+    return out
+
+
+def flood(host: str, port: int, kind: str, rate: float, seconds: float, seed: int = 0) -> int:
+    """Send ``rate`` datagrams per second for ``seconds`` to a udpin link: 'garbage' or 'param_list'.
+    Returns how many were sent."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    if kind == "param_list":
+        enc = mavlink.MAVLink(None, 250, 1)
+        packets = [enc.param_request_list_encode(1, 1).pack(enc)]
+    else:
+        packets = garbage_packets(seed)
+    sent = 0
+    start = time.monotonic()
+    while True:
+        elapsed = time.monotonic() - start
+        if elapsed >= seconds:
+            break
+        due = int(elapsed * rate)
+        while sent < due:
+            try:
+                s.sendto(packets[sent % len(packets)], (host, port))
+            except OSError:
+                pass
+            sent += 1
+        time.sleep(0.002)
+    s.close()
+    return sent
+
+
+if __name__ == "__main__":  # python -m bridge.testing flood HOST PORT KIND RATE SECONDS [SEED]
+    if len(sys.argv) >= 7 and sys.argv[1] == "flood":
+        n = flood(sys.argv[2], int(sys.argv[3]), sys.argv[4], float(sys.argv[5]), float(sys.argv[6]),
+                  int(sys.argv[7]) if len(sys.argv) > 7 else 0)
+        print(n)
