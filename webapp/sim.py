@@ -23,7 +23,10 @@ from taichi_sail.engine import ARRIVED, RUNNING, STATUS_NAMES, EnsembleSetup
 
 from .validate import Setup
 
-TRACK_POINTS_MAX = 4000
+SHOWN = ("x", "y", "vx", "vy", "alpha", "alpha_dot", "beta", "beta_dot", "rudder", "sail", "rudder_cmd", "sail_cmd")
+"""The quantities a frame shows (read one by one: the full snapshot costs several times more)."""
+
+TRACK_POINTS_MAX = 2000
 """Points kept in a live track; past this every other point is dropped (the view stays light)."""
 
 
@@ -217,7 +220,7 @@ class BoatSim:
     def snapshot(self) -> dict:
         """Everything the page shows of the boat now: state, actuators, wind, status (SI)."""
         e = self.ens
-        snap = {name: float(v[0]) for name, v in e.snapshot().items() if name not in ("status",)}
+        snap = {name: float(e.get(name)[0]) for name in SHOWN}
         status = int(e.get("status")[0])
         w = e.wind_at()[0]
         snap.update(t=float(e.t), status=STATUS_NAMES.get(status, str(status)), wind_x=float(w[0]),
