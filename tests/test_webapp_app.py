@@ -159,7 +159,7 @@ def test_websocket_session_sails_and_a_bad_setup_is_not_half_applied(server):
         assert auto.status_code == 200 and auto.json()["steering_asked"] == "autopilot"
         assert auto.json()["autopilot"] == first["autopilot_available"]
         assert httpx.post(f"{server}/api/sessions/{sid}/ensemble", json={"ensemble_boats": 0}).status_code == 422
-    assert wait_for(lambda: sid not in json.dumps(health(server)) and True, timeout=5)
+    assert wait_for(lambda: httpx.get(f"{server}/api/sessions/{sid}").status_code == 404, timeout=5)
     h = health(server)
     assert h["sim_threads_seen"] == 1  # every Taichi call of the run on the one simulation thread
     assert httpx.post(f"{server}/api/sessions/{sid}/setup", json={}).status_code == 404  # freed
@@ -315,12 +315,16 @@ def test_two_tabs_sail_their_own_boats_and_closing_one_frees_it(browser, server,
     other.goto(server + "/")
     other.wait_for_function("document.body.dataset.session", timeout=20000)
     assert other.evaluate("document.body.dataset.session") != page.evaluate("document.body.dataset.session")
-    n = health(server)["sessions"]
+    other_sid = other.evaluate("document.body.dataset.session")
+    assert httpx.get(f"{server}/api/sessions/{other_sid}").json()["t"] == 0.0
     page.click("#run")
     page.wait_for_function("Number(document.body.dataset.t) > 2", timeout=8000)
     assert float(other.evaluate("document.body.dataset.t")) == 0.0
+    assert httpx.get(f"{server}/api/sessions/{other_sid}").json()["t"] == 0.0  # the other boat did not move
+    n = health(server)["sessions"]
     other_ctx.close()
-    assert wait_for(lambda: health(server)["sessions"] == n - 1, timeout=5)
+    assert wait_for(lambda: httpx.get(f"{server}/api/sessions/{other_sid}").status_code == 404, timeout=5)
+    assert health(server)["sessions"] <= n - 1
     t = float(page.evaluate("document.body.dataset.t"))
     page.wait_for_function(f"Number(document.body.dataset.t) > {t + 1}", timeout=5000)  # still sailing
 

@@ -5,6 +5,7 @@ HTTP (JSON):
 - ``GET /api/config`` ranges, defaults and units of every set-up field;
 - ``POST /api/views`` boat fields -> ``{side, front}`` SVG; 422 ``{errors}`` if any field is bad;
 - ``POST /api/validate`` the whole set-up -> 200 or 422 ``{errors}``, nothing applied;
+- ``GET /api/sessions/{id}`` that tab's time, status and mode (404 once it is closed);
 - ``POST /api/sessions/{id}/setup`` the whole set-up -> a fresh boat at the start, paused;
 - ``POST /api/sessions/{id}/target`` ``{target_x, target_y}`` -> moves the target (also mid-run);
 - ``POST /api/sessions/{id}/ensemble`` ``{ensemble_boats, ensemble_duration}`` -> fan and histogram SVG;
@@ -221,6 +222,14 @@ def create_app(arch: str = "cpu", precision: str = "f64", sim: SimThread | None 
         return JSONResponse({"side": views.side_view(boat, fixed_frame=True, width=560, height=380),
                              "front": views.front_view(boat, fixed_frame=True, width=260, height=380)})
 
+    async def api_session(request: Request):
+        s = session_of(request)
+        if s is None:
+            return JSONResponse({"errors": {"session": "no such session"}}, 404)
+        snap = s.last_snapshot or {}
+        return JSONResponse({"session": s.id, "running": s.running, "t": snap.get("t"), "status": snap.get("status"),
+                             "speed": s.speed, "mode": snap.get("mode")})
+
     async def api_validate(request: Request):
         try:
             parse_setup(await body(request))
@@ -336,6 +345,7 @@ def create_app(arch: str = "cpu", precision: str = "f64", sim: SimThread | None 
         Route("/api/config", api_config),
         Route("/api/views", api_views, methods=["POST"]),
         Route("/api/validate", api_validate, methods=["POST"]),
+        Route("/api/sessions/{sid}", api_session),
         Route("/api/sessions/{sid}/setup", api_setup, methods=["POST"]),
         Route("/api/sessions/{sid}/target", api_target, methods=["POST"]),
         Route("/api/sessions/{sid}/ensemble", api_ensemble, methods=["POST"]),
