@@ -49,7 +49,7 @@ class Scenario:
     mode: str
     twa: float = math.pi / 2.0
     tack_every: float = 60.0
-    target: tuple = (-500.0, 800.0)
+    target: tuple = (400.0, 300.0)
     description: str = ""
 
 
@@ -60,9 +60,9 @@ SCENARIOS = {
                              description="close-hauled at 60 deg to the true wind, a tack every 60 s"),
     "run": Scenario("run", "heading", twa=math.radians(170.0),
                     description="running 170 deg off the mean wind, sail out"),
-    "passage": Scenario("passage", "passage", target=(-500.0, 800.0),
-                        description="autopilot passage to (-500, 800) m: a turn through the wind onto the "
-                                    "other board, then a broad reach; records end at arrival"),
+    "passage": Scenario("passage", "passage", target=(400.0, 300.0),
+                        description="the engine's autopilot (issue 3) sails for (400, 300) m, upwind of the "
+                                    "start: it beats, with tacks; records end at arrival"),
 }
 
 
