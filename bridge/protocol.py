@@ -83,8 +83,11 @@ SENSORS = (S.MAV_SYS_STATUS_SENSOR_3D_GYRO | S.MAV_SYS_STATUS_SENSOR_3D_ACCEL | 
            | S.MAV_SYS_STATUS_SENSOR_GPS | S.MAV_SYS_STATUS_AHRS | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
            | S.MAV_SYS_STATUS_SENSOR_YAW_POSITION | S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
            | S.MAV_SYS_STATUS_PREARM_CHECK)
-"""Sensors reported present, enabled and healthy (no fence, no RC receiver: a GCS shows no
-false fence or arming warnings). PREARM_CHECK healthy: arming needs no checks here."""
+"""Sensors reported present, enabled and healthy. PREARM_CHECK healthy: arming needs no checks here."""
+
+HEALTH = SENSORS | S.MAV_SYS_STATUS_GEOFENCE
+"""Health bits: also GEOFENCE, which is not present but healthy (as ArduPilot reports a fence
+it does not have), so MAVProxy's fence module shows no "fence breach"."""
 
 CAPABILITIES = (S.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | S.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 | S.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | S.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
@@ -361,6 +364,23 @@ class Protocol:
         except Refused as exc:
             self.statustext(SEVERITY_WARNING, str(exc), now=now)
 
+    def on_file_transfer_protocol(self, peer, msg, now):
+        """No MAVLink FTP here: every request gets a NAK (error 1, Fail), so a ground station
+        that tries FTP first (MAVProxy's parameter download) falls back at once."""
+        if msg.target_system not in (0, self.sysid) or len(msg.payload) < 12:
+            return
+        req = bytes(msg.payload)
+        seq = (int.from_bytes(req[0:2], "little") + 1) & 0xFFFF
+        reply = bytearray(251)
+        reply[0:2] = seq.to_bytes(2, "little")
+        reply[2] = req[2]          # session
+        reply[3] = 129             # NAK
+        reply[4] = 1               # size: one error byte
+        reply[5] = req[3]          # the opcode refused
+        reply[12] = 1              # MAV_FTP_ERR_FAIL
+        peer.send(self.enc.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(),
+                                                         list(reply)))
+
     # parameters
     def on_param_request_list(self, peer, msg, now):
         if peer.param_next is None:
@@ -567,7 +587,7 @@ class Protocol:
                 return e.wind_encode(0.0, 0.0, 0.0)
             return e.wind_encode(frames.wind_from_deg(*w), math.hypot(*w), 0.0)
         if name == "SYS_STATUS":
-            return e.sys_status_encode(SENSORS, SENSORS, SENSORS, 0, 65535, -1, -1, 0, 0, 0, 0, 0, 0)
+            return e.sys_status_encode(SENSORS, SENSORS, HEALTH, 0, 65535, -1, -1, 0, 0, 0, 0, 0, 0)
         if name == "SYSTEM_TIME":
             return e.system_time_encode(int(time.time() * 1e6), ms)
         if name == "SERVO_OUTPUT_RAW":

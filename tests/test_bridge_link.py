@@ -107,8 +107,9 @@ def test_on_request_messages(gcs):
         assert command(gcs, M.MAV_CMD_REQUEST_MESSAGE, getattr(M, "MAVLINK_MSG_ID_" + name)).result == 0, name
         assert recv(gcs, name, 3) is not None, name
     ss = recv(gcs, "SYS_STATUS", 3)
-    assert ss.onboard_control_sensors_present == ss.onboard_control_sensors_health
+    assert ss.onboard_control_sensors_present & ss.onboard_control_sensors_health == ss.onboard_control_sensors_present
     assert not ss.onboard_control_sensors_present & M.MAV_SYS_STATUS_GEOFENCE
+    assert ss.onboard_control_sensors_health & M.MAV_SYS_STATUS_GEOFENCE  # no false "fence breach"
     named = {recv(gcs, "NAMED_VALUE_FLOAT", 3).name for _ in range(4)}
     assert named == {"AppWndSpd", "AppWndDir"}
 
