@@ -144,12 +144,16 @@ def _cache_dir() -> Path:
 
 def _cache_key(design: BoatParams, settings: AutopilotSettings, dt: float) -> str:
     payload = json.dumps({"boat": design.as_dict(), "k_p": settings.k_p, "k_d": settings.k_d, "dt": dt,
-                          "grid": [POLAR_WIND_SPEEDS, TWA_DEG, SAIL_DEG], "heel_limit": settings.heel_limit,
-                          "version": 3}, sort_keys=True)
+                          "grid": [POLAR_WIND_SPEEDS, TWA_DEG, AUTOPILOT_POLAR_GRID], "heel_limit": settings.heel_limit,
+                          "version": 4}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:24]
 
 
 _memory: dict[str, PolarAngles] = {}
+
+AUTOPILOT_POLAR_GRID = {"sail_deg": tuple(range(0, 91, 10)), "duration": 120.0, "measure": 60.0}
+"""The autopilot's own polar is coarser than ``taichi-sail polar`` (sail angles 10 deg apart,
+shorter runs) so that a new design costs seconds, not minutes."""
 
 
 def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: AutopilotSettings | None = None,
@@ -175,7 +179,7 @@ def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: Autop
         if d not in missing:
             missing.append(d)
     if missing:
-        polar = compute_polar(missing, make_engine, dt=dt, settings=settings)
+        polar = compute_polar(missing, make_engine, dt=dt, settings=settings, **AUTOPILOT_POLAR_GRID)
         for i, d in enumerate(missing):
             k = _cache_key(d, settings, dt)
             _memory[k] = polar.autopilot_angles(i)

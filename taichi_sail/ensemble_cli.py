@@ -1,0 +1,343 @@
+"""``taichi-sail ensemble`` (with ``--sweep``) and ``taichi-sail polar``."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .cli_common import (
+    UsageError,
+    add_boat_options,
+    add_engine_options,
+    add_wind_options,
+    boat_from_args,
+    integer,
+    number,
+    point,
+    target_from_args,
+    wind_from_args,
+)
+from .engine import DEFAULT_DT
+from .errors import ParameterError
+from .params import check_real
+
+DEFAULT_TARGET = (-300.0, -200.0)
+DEFAULT_BOATS = 1000
+
+
+def register(sub) -> None:
+    p = sub.add_parser("ensemble", help="N boats in N winds sail to a target: arrival-time statistics",
+                       description="Sail N boats, each in its own wind realization, to one target with the "
+                                   "autopilot; report how long they take and how sure that is.")
+    add_boat_options(p)
+    add_wind_options(p)
+    r = p.add_argument_group("run")
+    r.add_argument("--boats", type=integer, default=DEFAULT_BOATS, help="wind realizations (default %(default)s)")
+    r.add_argument("--seed", type=integer, default=0, help="randoms seed (default 0)")
+    r.add_argument("--target", type=point, default=DEFAULT_TARGET, metavar="X,Y",
+                   help="target in world metres, |p_t| <= 1000 (default %s,%s)" % DEFAULT_TARGET)
+    r.add_argument("--duration", type=number, default=1800.0, help="simulated seconds at most (default 1800)")
+    r.add_argument("--dt", type=number, default=DEFAULT_DT, help=f"RK4 step, s (default {DEFAULT_DT})")
+    r.add_argument("--arrival-radius", type=number, default=10.0, help="m (default 10)")
+    r.add_argument("--tracks", type=integer, default=100, help="boats whose tracks are kept (default 100)")
+    r.add_argument("--sweep", action="append", default=[], metavar="NAME=START:STOP:COUNT",
+                   help="design sweep over a boat parameter (repeatable; grid of all combinations); "
+                        "--boats winds per design point")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    add_engine_options(p)
+    p.add_argument("--out", default="runs/ensemble", help="output directory (default runs/ensemble)")
+    p.set_defaults(func=run_ensemble_command)
+
+    q = sub.add_parser("polar", help="polar diagram: speed against true wind angle, best VMG angles",
+                       description="Heading-hold runs in steady wind, every point and sail angle in one launch.")
+    add_boat_options(q)
+    q.add_argument("--wind-speeds", default="4,6,8,10,12", help="true wind speeds m/s, comma separated (4..12)")
+    q.add_argument("--duration", type=number, default=180.0, help="seconds per run (default 180)")
+    q.add_argument("--measure", type=number, default=120.0, help="last seconds averaged (default 120)")
+    q.add_argument("--dt", type=number, default=DEFAULT_DT, help=f"RK4 step, s (default {DEFAULT_DT})")
+    q.add_argument("--both-tacks", action="store_true", help="also run negative angles and report symmetry")
+    add_engine_options(q)
+    q.add_argument("--out", default="runs/polar", help="output directory (default runs/polar)")
+    q.set_defaults(func=run_polar_command)
+
+
+def engine_factory(args):
+    """make_engine(setup, settings=None) for the options chosen (Taichi initialised once)."""
+    if args.engine == "numpy":
+        if args.precision != "f64":
+            raise UsageError("--precision f32 applies to the Taichi engine only; the NumPy engine is f64")
+        from .numpy_engine import NumpyEnsemble
+
+        return lambda setup, settings=None: NumpyEnsemble(setup, settings)
+    from . import runtime
+    from .taichi_engine import TaichiEnsemble
+
+    runtime.init(args.arch, args.precision, fallback_to_cpu=args.fallback_to_cpu)
+    return lambda setup, settings=None: TaichiEnsemble(setup, settings)
+
+
+class Staging:
+    """Files are written to a hidden directory beside DIR and moved in only when all are done,
+    summary.json last, so an interrupted run never leaves a set that looks complete."""
+
+    def __init__(self, out: str):
+        self.out = Path(out)
+        parent = self.out.parent if str(self.out.parent) else Path(".")
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+            self.out.mkdir(exist_ok=True)
+        except OSError as exc:
+            raise UsageError(f"--out: cannot create directory {str(self.out)!r} ({exc.strerror})") from None
+        if not self.out.is_dir() or not os.access(self.out, os.W_OK | os.X_OK):
+            raise UsageError(f"--out: directory {str(self.out)!r} is not writable")
+        try:
+            self.tmp = Path(tempfile.mkdtemp(prefix=".partial-", dir=self.out))
+        except OSError as exc:
+            raise UsageError(f"--out: cannot write in {str(self.out)!r} ({exc.strerror})") from None
+
+    def path(self, name: str) -> Path:
+        return self.tmp / name
+
+    def commit(self, last: str) -> None:
+        for f in sorted(self.tmp.iterdir()):
+            if f.name != last:
+                os.replace(f, self.out / f.name)
+        os.replace(self.tmp / last, self.out / last)
+        self.tmp.rmdir()
+
+    def abort(self) -> None:
+        shutil.rmtree(self.tmp, ignore_errors=True)
+
+
+def progress_bar(enabled: bool, duration: float):
+    if not enabled:
+        return None
+    tty = sys.stderr.isatty()
+    state = {"last": 0.0}
+
+    def report(t, arrived, rate):
+        frac = min(1.0, t / duration) if duration else 1.0
+        bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
+        line = f"[{bar}] t={t:7.1f}s  arrived {100 * arrived:5.1f}%  {rate / 1e6:6.2f} M boat-steps/s"
+        if tty:
+            print("\r" + line, end="", file=sys.stderr, flush=True)
+        elif time.time() - state["last"] > 5 or frac >= 1.0 or arrived >= 1.0:
+            print(line, file=sys.stderr, flush=True)
+            state["last"] = time.time()
+
+    return report
+
+
+def versions() -> dict:
+    import numpy
+
+    out = {"taichi_sail": __version__, "python": platform.python_version(), "numpy": numpy.__version__}
+    try:
+        import taichi
+
+        out["taichi"] = ".".join(map(str, taichi.__version__))
+    except Exception:  # noqa: BLE001 - versions are informative only
+        pass
+    return out
+
+
+def run_ensemble_command(args) -> int:
+    from .ensemble import BOATS_CSV_HEADER, build_setup, parse_sweep, run_ensemble, sweep_designs
+
+    boat = boat_from_args(args)
+    wind = wind_from_args(args)
+    target = target_from_args(args)
+    duration = check_real("--duration", args.duration, 0.0, 1e6)
+    radius = check_real("--arrival-radius", args.arrival_radius, 0.1, 1000.0)
+    if args.boats < 1 or args.boats > 10_000_000:
+        raise ParameterError("--boats", args.boats, "an integer in [1, 10000000]")
+    if args.tracks < 0:
+        raise ParameterError("--tracks", args.tracks, "a non-negative integer")
+    sweeps = [parse_sweep(s) for s in args.sweep]
+    if sweeps:
+        designs = sweep_designs(boat, sweeps)
+        setup = build_setup(args.boats, designs, wind, args.seed, dt=args.dt, realizations=args.boats)
+    else:
+        designs = [boat]
+        setup = build_setup(args.boats, boat, wind, args.seed, dt=args.dt)
+    make_engine = engine_factory(args)
+    staging = Staging(args.out)
+    try:
+        wall0 = time.perf_counter()
+        result = run_ensemble(setup, target, make_engine, duration=duration, arrival_radius=radius,
+                              n_tracks=0 if sweeps else args.tracks,
+                              progress=progress_bar(not args.no_progress, duration))
+        if not args.no_progress and sys.stderr.isatty():
+            print(file=sys.stderr)
+        wall = time.perf_counter() - wall0
+        inputs = {"boat": boat.as_dict(), "wind": wind.as_dict(), "target": list(target), "duration": duration,
+                  "dt": setup.dt, "arrival_radius": radius, "boats": args.boats, "engine": args.engine,
+                  "arch": args.arch, "precision": args.precision, "sweep": args.sweep}
+        wind_from = _mean_wind_from(setup)
+        if sweeps:
+            _write_sweep(staging, result, designs, sweeps, args.boats, inputs, wall)
+            summary = _summary(result, inputs, args.seed, wall)
+            summary["design_points"] = len(designs)
+        else:
+            with open(staging.path("boats.csv"), "w", newline="") as fh:
+                wr = csv.writer(fh)
+                wr.writerow(BOATS_CSV_HEADER)
+                wr.writerows(result.boat_rows())
+            if result.tracks:
+                np.savez_compressed(staging.path("tracks.npz"), **result.tracks)
+            from .plots import arrival_hist_png, tracks_png
+
+            tracks_png(staging.path("tracks.png"), result.tracks, target, wind_from, radius,
+                       f"{args.boats} boats, wind {wind.mean:g}/{wind.std:g}/{wind.dir_std:g}")
+            arrival_hist_png(staging.path("arrival_hist.png"), result.arrival_time, args.boats, "arrival time")
+            summary = _summary(result, inputs, args.seed, wall)
+        with open(staging.path("summary.json"), "w") as fh:
+            json.dump(summary, fh, indent=2)
+        staging.commit("summary.json")
+    except BaseException:
+        staging.abort()
+        raise
+    print(_table(summary, args.out))
+    return 0
+
+
+def _mean_wind_from(setup) -> float:
+    from .wind import wind_velocity
+
+    t = np.linspace(0.0, 600.0, 61)
+    w = np.array([wind_velocity(tt, setup.omega[:1], setup.phase[:1], setup.wind[:1, 0], setup.wind[:1, 1],
+                                setup.wind[:1, 2])[0] for tt in t]).mean(axis=0)
+    return math.atan2(-w[1], -w[0])
+
+
+def _summary(result, inputs, seed, wall) -> dict:
+    return {
+        "boats": int(result.n_boats), "arrived": int(result.arrived.sum()), "failed": int(result.failed.sum()),
+        "running_at_end": int((result.status == 0).sum()),
+        "arrival_fraction": float(result.arrived.mean()),
+        "arrival_time": result.arrival_stats(),
+        "inputs": inputs, "seed": seed, "versions": versions(),
+        "simulated_seconds": result.simulated_time,
+        "wall_seconds": wall, "kernel_wall_seconds": result.wall_seconds,
+        "boat_steps": int(result.boat_steps),
+        "boat_steps_per_s": result.boat_steps / max(result.wall_seconds, 1e-9),
+    }
+
+
+def _table(summary: dict, out: str) -> str:
+    at = summary["arrival_time"]
+    buf = io.StringIO()
+    buf.write(f"boats {summary['boats']}  arrived {summary['arrived']} ({100 * summary['arrival_fraction']:.1f} %)  "
+              f"failed {summary['failed']}  still sailing {summary['running_at_end']}\n")
+    buf.write("arrival time (s):  " + "  ".join(
+        f"{k} {'-' if at[k] is None else f'{at[k]:.0f}'}" for k in ("min", "p5", "p25", "p50", "p75", "p95", "max",
+                                                                  "mean")) + "\n")
+    buf.write(f"wall {summary['wall_seconds']:.1f} s, {summary['boat_steps_per_s'] / 1e6:.2f} M boat-steps/s; "
+              f"results in {out}/")
+    return buf.getvalue()
+
+
+def _write_sweep(staging, result, designs, sweeps, realizations, inputs, wall) -> None:
+    from .plots import sweep_png
+
+    names = [n for n, _ in sweeps]
+    values = np.array([[getattr(d, n) for n in names] for d in designs])
+    rows = []
+    medians = []
+    fractions = []
+    for k in range(len(designs)):
+        sel = np.zeros(result.n_boats, dtype=bool)
+        sel[k * realizations:(k + 1) * realizations] = True
+        stats = result.arrival_stats(sel)
+        frac = float(result.arrived[sel].mean())
+        rows.append(list(values[k]) + [stats[q] for q in ("min", "p5", "p25", "p50", "p75", "p95", "max", "mean")]
+                    + [frac])
+        medians.append(np.nan if stats["p50"] is None else stats["p50"])
+        fractions.append(frac)
+    with open(staging.path("sweep.csv"), "w", newline="") as fh:
+        wr = csv.writer(fh)
+        wr.writerow(names + ["arrival_min", "arrival_p5", "arrival_p25", "arrival_p50", "arrival_p75", "arrival_p95",
+                             "arrival_max", "arrival_mean", "arrival_fraction"])
+        for r in rows:
+            wr.writerow(["" if v is None else (f"{v:.6g}" if isinstance(v, float) else v) for v in r])
+    sweep_png(staging.path("sweep.png"), names, values, np.array(medians), np.array(fractions),
+              f"design sweep, {realizations} winds per point")
+
+
+def run_polar_command(args) -> int:
+    from .plots import polar_png
+    from .polar import compute_polar
+
+    boat = boat_from_args(args)
+    try:
+        speeds = [float(v) for v in args.wind_speeds.split(",")]
+    except ValueError:
+        raise ParameterError("--wind-speeds", args.wind_speeds, "comma-separated numbers in [4, 12]") from None
+    for v in speeds:
+        check_real("--wind-speeds", v, 4.0, 12.0)
+    duration = check_real("--duration", args.duration, 1.0, 3600.0)
+    measure = check_real("--measure", args.measure, 0.5, duration)
+    make_engine = engine_factory(args)
+    staging = Staging(args.out)
+    try:
+        t0 = time.perf_counter()
+        polar = compute_polar([boat], lambda s: make_engine(s), wind_speeds=speeds, duration=duration,
+                              measure=measure, dt=args.dt, signed=args.both_tacks)
+        wall = time.perf_counter() - t0
+        twa_deg = np.degrees(polar.twa)
+        pos = twa_deg >= -1e-9
+        with open(staging.path("polar.csv"), "w", newline="") as fh:
+            wr = csv.writer(fh)
+            wr.writerow(["wind_speed", "twa_deg", "speed", "best_sail_deg", "vmg_upwind", "vmg_downwind"])
+            for s, v in enumerate(speeds):
+                for a in range(len(twa_deg)):
+                    wr.writerow([f"{v:g}", f"{twa_deg[a]:g}", f"{polar.speed[0, s, a]:.4f}",
+                                 f"{math.degrees(polar.best_sail[0, s, a]):g}", f"{polar.vmg_up[0, s, a]:.4f}",
+                                 f"{polar.vmg_down[0, s, a]:.4f}"])
+        best = {}
+        up_a, up_v = polar.best_upwind()
+        dn_a, dn_v = polar.best_downwind()
+        for s, v in enumerate(speeds):
+            best[f"{v:g}"] = {"upwind_angle_deg": float(abs(np.degrees(up_a[s]))), "upwind_vmg": float(up_v[s]),
+                              "downwind_angle_deg": float(abs(np.degrees(dn_a[s]))), "downwind_vmg": float(dn_v[s])}
+        summary = {"boat": boat.as_dict(), "wind_speeds": speeds, "best_vmg": best, "wall_seconds": wall,
+                   "boats_in_launch": int(polar.status_ok.size), "duration": duration, "measure": measure,
+                   "versions": versions()}
+        if args.both_tacks:
+            sym = []
+            for s in range(len(speeds)):
+                stb = polar.speed[0, s, pos]
+                prt = polar.speed[0, s, ~pos][::-1]
+                m = min(len(prt), len(stb) - 1)
+                a, b = stb[1:m + 1], prt[:m]
+                sym.append(float(np.max(np.abs(a - b) / np.maximum(np.maximum(a, b), 1e-9))))
+            summary["max_relative_port_starboard_difference"] = sym
+        polar_png(staging.path("polar.png"), polar.twa[pos], np.array(speeds), polar.speed[0][:, pos],
+                  f"polar, L = {boat.length:g} m (speed m/s)")
+        with open(staging.path("polar.json"), "w") as fh:
+            json.dump(summary, fh, indent=2)
+        staging.commit("polar.json")
+    except BaseException:
+        staging.abort()
+        raise
+    print("wind m/s   best upwind: angle  VMG m/s   best downwind: angle  VMG m/s")
+    for k, b in best.items():
+        print(f"{k:>8}   {b['upwind_angle_deg']:17.0f}  {b['upwind_vmg']:7.3f}   {b['downwind_angle_deg']:19.0f}"
+              f"  {b['downwind_vmg']:7.3f}")
+    if args.both_tacks:
+        print("port/starboard max relative speed difference per wind speed:",
+              ", ".join(f"{v:.2e}" for v in summary["max_relative_port_starboard_difference"]))
+    print(f"{polar.status_ok.size} boats in one launch, wall {wall:.1f} s; results in {args.out}/")
+    return 0

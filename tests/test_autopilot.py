@@ -1,0 +1,125 @@
+"""Autopilot and ensembles (issue 3): the control law in both engines, arrival, tacks, reproducibility."""
+
+import math
+
+import numpy as np
+import pytest
+
+from taichi_sail.autopilot import DEFAULT_ANGLES, MODE_TARGET, AutopilotSettings
+from taichi_sail.engine import ARRIVED, RUNNING, EnsembleSetup
+from taichi_sail.numpy_engine import NumpyEnsemble
+from taichi_sail.params import BoatParams, WindParams
+
+WIND_FROM = math.log1p(math.exp(math.pi)) - math.pi  # steady wind: direction softplus(pi), from = that - pi
+
+
+def _targets(n_dirs=8, dist=300.0):
+    ang = WIND_FROM + np.arange(n_dirs) * 2 * np.pi / n_dirs
+    return dist * np.cos(ang), dist * np.sin(ang)
+
+
+def test_taichi_autopilot_matches_numpy_lane_by_lane(ti_cpu):
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    tx, ty = _targets()
+    boats = [BoatParams(length=5 + i) for i in range(8)]
+    setup = EnsembleSetup.build(8, boats, [WindParams(6 + i % 3, 1.0, 0.2) for i in range(8)], seed=5)
+    engines = [NumpyEnsemble(setup), TaichiEnsemble(setup)]
+    for e in engines:
+        e.set_polar_angles(DEFAULT_ANGLES)
+        e.set_autopilot(True, tx, ty)
+        e.advance(100)  # 2 s: rudder, sail table, wind estimate, zones all exercised
+    a, b = (e.snapshot() for e in engines)
+    for name in ("x", "y", "alpha", "beta", "rudder", "sail", "rudder_cmd", "sail_cmd", "wind_est_x", "path_length"):
+        np.testing.assert_allclose(a[name], b[name], rtol=1e-7, atol=1e-9, err_msg=name)
+    for name in ("zone", "tack_side", "tacks", "mode"):
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    assert (a["mode"] == MODE_TARGET).all()
+
+
+def test_autopilot_sees_only_instruments_rudder_turns_toward_heading(ti_cpu):
+    """Heading hold: a boat told to hold a heading 30 deg to port of its own ends near it."""
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    e = TaichiEnsemble(EnsembleSetup.build(1, wind=WindParams(8, 0, 0)))
+    e.advance(1000)
+    goal = e.get("alpha")[0] + math.radians(30)
+    e.set_heading_hold(goal)
+    e.advance(1500)
+    err = (e.get("alpha")[0] - goal + math.pi) % (2 * math.pi) - math.pi
+    assert abs(err) < math.radians(5), math.degrees(err)
+
+
+def test_downwind_boats_arrive_with_gybes_and_tracks_record(ti_cpu):
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    setup = EnsembleSetup.build(16, wind=WindParams(8, 1, 0.2), seed=2)
+    e = TaichiEnsemble(setup)
+    e.set_polar_angles(DEFAULT_ANGLES)
+    tx, ty = -300 * math.cos(WIND_FROM), -300 * math.sin(WIND_FROM)  # dead downwind
+    e.set_autopilot(True, tx, ty)
+    e.advance(int(600 / setup.dt))
+    s = e.snapshot()
+    assert (s["status"] == ARRIVED).all()
+    assert np.all(np.hypot(tx - s["x"], ty - s["y"]) <= 10.0 + 1e-9)
+    assert (s["gybes"] >= 1).mean() > 0.5  # deep running is slower than gybing (run angle 150 deg)
+    assert np.all(s["path_length"] >= 290.0)
+    assert np.all(s["stop_time"] < 600)
+
+
+def test_upwind_target_means_tacks_never_two_within_ten_seconds(ti_cpu):
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    n = 16
+    e = TaichiEnsemble(EnsembleSetup.build(n, wind=WindParams(8, 1, 0.2), seed=4))
+    e.set_polar_angles(DEFAULT_ANGLES)
+    e.set_autopilot(True, 300 * math.cos(WIND_FROM), 300 * math.sin(WIND_FROM))
+    last = np.full(n, -1e9)
+    prev = np.zeros(n, dtype=int)
+    gaps = []
+    for _ in range(600):  # 600 s in 1 s chunks
+        e.advance(50)
+        tacks = e.get("tacks")
+        changed = tacks > prev
+        assert np.all(tacks - prev <= 1)
+        gaps.extend((e.t - last[changed]).tolist())
+        last[changed] = e.t
+        prev = tacks
+    assert prev.min() >= 1
+    assert min(gaps) >= AutopilotSettings().min_tack_interval - 1.0 >= 10.0
+
+
+def test_arrived_boat_resumes_with_a_new_target(ti_cpu):
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    e = TaichiEnsemble(EnsembleSetup.build(1, wind=WindParams(8, 0, 0)))
+    e.set_polar_angles(DEFAULT_ANGLES)
+    e.set_autopilot(True, -80 * math.cos(WIND_FROM), -80 * math.sin(WIND_FROM) - 20)
+    e.advance(int(200 / 0.02))
+    assert e.get("status")[0] == ARRIVED
+    e.set_autopilot(True, 0.0, -150.0)
+    assert e.get("status")[0] == RUNNING
+    e.advance(100)
+    assert e.get("status")[0] == RUNNING
+
+
+def test_boat_results_do_not_depend_on_ensemble_size(ti_cpu):
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    out = []
+    for n in (3, 7):
+        e = TaichiEnsemble(EnsembleSetup.build(n, wind=WindParams(8, 1, 0.2), seed=9))
+        e.set_polar_angles(DEFAULT_ANGLES)
+        e.set_autopilot(True, -200.0, -200.0)
+        e.advance(5000)
+        out.append(e.snapshot())
+    for name in ("x", "y", "alpha", "tacks", "status", "path_length"):
+        np.testing.assert_array_equal(out[0][name], out[1][name][:3], err_msg=name)
+
+
+def test_set_autopilot_refuses_far_target(ti_cpu):
+    from taichi_sail.errors import ParameterError
+
+    e = NumpyEnsemble(EnsembleSetup.build(2))
+    with pytest.raises(ParameterError, match="target"):
+        e.set_autopilot(True, 2000.0, 0.0)
