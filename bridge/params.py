@@ -45,6 +45,25 @@ BOAT_PARAM_NAMES = {
 }
 WIND_PARAM_NAMES = {"SIM_WIND_SPD": "mean", "SIM_WIND_SPD_SD": "std", "SIM_WIND_DIR_SD": "dir_std"}
 
+AUTOPILOT_PARAM_NAMES = {  # MAVLink name -> (AutopilotSettings field, shown in degrees?)
+    "SAIL_AP_KP": ("k_p", False),
+    "SAIL_AP_KD": ("k_d", False),
+    "SAIL_WIND_TC": ("wind_time_constant", False),
+    "SAIL_TACK_HYST": ("tack_hysteresis", True),
+    "SAIL_TACK_MIN_T": ("min_tack_interval", False),
+    "SAIL_HEEL_MAX": ("heel_limit", True),
+    "SAIL_HEEL_EASE": ("heel_ease", False),
+    "SAIL_LEEWAY_MAX": ("max_leeway_correction", True),
+}
+"""The engine autopilot's tuning (taichi_sail.autopilot.AutopilotSettings), applied when the
+simulation (re)starts: the engine takes its settings when it is built."""
+
+AUTOPILOT_BOUNDS = {"k_p": (0.0, 20.0), "k_d": (0.0, 50.0), "wind_time_constant": (0.01, 600.0),
+                    "tack_hysteresis": (0.0, 0.5), "min_tack_interval": (0.0, 600.0),
+                    "heel_limit": (0.0, math.pi / 2), "heel_ease": (0.0, 100.0),
+                    "max_leeway_correction": (0.0, 1.0)}
+"""Accepted ranges, SI (those AutopilotSettings validates)."""
+
 
 def _table() -> tuple[ParamDef, ...]:
     boat_ranges, wind_ranges = BoatParams.ranges(), WindParams.ranges()
@@ -67,6 +86,19 @@ def _table() -> tuple[ParamDef, ...]:
             ParamDef(f"SERVO{n}_TRIM", 1500, 800, 2200, integer=True, group="servo"),
             ParamDef(f"SERVO{n}_REVERSED", 0, 0, 1, integer=True, group="servo"),
         ]
+    try:
+        from taichi_sail.autopilot import AutopilotSettings
+
+        settings = AutopilotSettings()
+    except ImportError:  # an engine without its own autopilot: the bridge's fallback pilot has no such tuning
+        settings = None
+    if settings is not None:
+        for pname, (field, degrees) in AUTOPILOT_PARAM_NAMES.items():
+            low, high = AUTOPILOT_BOUNDS[field]
+            value = getattr(settings, field)
+            if degrees:
+                low, high, value = math.degrees(low), math.degrees(high), math.degrees(value)
+            rows.append(ParamDef(pname, value, low, high, group="autopilot_tuning", doc=field))
     rows += [
         ParamDef("WP_RADIUS", 10.0, 1.0, 100.0, group="autopilot", doc="arrival radius, m"),
         ParamDef("SAIL_NO_GO_ANGLE", 45.0, 10.0, 90.0, group="autopilot",
@@ -167,6 +199,18 @@ class ParamStore:
     def wind(self, values: dict | None = None) -> WindParams:
         v = self.values if values is None else values
         return WindParams(mean=v["SIM_WIND_SPD"], std=v["SIM_WIND_SPD_SD"], dir_std=math.radians(v["SIM_WIND_DIR_SD"]))
+
+    def autopilot_settings(self):
+        """AutopilotSettings from the SAIL_* tuning parameters (None when the engine has no autopilot)."""
+        if "SAIL_AP_KP" not in INDEX:
+            return None
+        from taichi_sail.autopilot import AutopilotSettings
+
+        kwargs = {}
+        for pname, (field, degrees) in AUTOPILOT_PARAM_NAMES.items():
+            value = self.values[pname]
+            kwargs[field] = math.radians(value) if degrees else value
+        return AutopilotSettings(arrival_radius=self.values["WP_RADIUS"], **kwargs)
 
     def servo(self, n: int) -> ServoRange:
         v = self.values

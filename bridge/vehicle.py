@@ -109,7 +109,8 @@ class Vehicle:
         setup = EnsembleSetup.build(1, boats=self.params.boat(), wind=self.params.wind(), seed=self.seed)
         old = getattr(self, "ens", None)
         self._boot_offset = getattr(self, "_boot_offset", 0.0) + (old.t if old is not None else 0.0)
-        self.ens = self.make_engine(setup)
+        settings = self.params.autopilot_settings()
+        self.ens = self.make_engine(setup) if settings is None else self.make_engine(setup, settings)
         self._sheet = abs(float(self.ens.get("sail_cmd")[0]))
         self.pilot = make_pilot(self.ens)
         self._pilot_target = None
@@ -304,6 +305,8 @@ class Vehicle:
         if p.group in ("boat", "wind"):
             self.rebuild()
             self.note(SEVERITY_INFO, f"{name} set; simulation restarted")
+        elif p.group == "autopilot_tuning":
+            self.note(SEVERITY_INFO, f"{name} set; takes effect at the next restart (reboot)")
         return new[name]
 
     # --- targets, missions -----------------------------------------------------------------

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from bridge.params import PARAMS
 from bridge.testing import BridgeProcess
 
 pytestmark = pytest.mark.mavproxy
@@ -59,7 +60,7 @@ def test_mavproxy_connects_reads_params_changes_mode_and_arms(tmp_path):
         mp = MAVProxy(f"tcp:127.0.0.1:{bridge.tcp_port}", tmp_path)
         try:
             assert mp.wait_for("Detected vehicle 1:1"), mp.text()
-            assert mp.wait_for("Received 28 parameters", 20), mp.text()
+            assert mp.wait_for(f"Received {len(PARAMS)} parameters", 20), mp.text()
             mp.send("param show BOAT_LENGTH")
             assert mp.wait_for("BOAT_LENGTH      8.0"), mp.text()
             mark = len(mp.text())
@@ -97,7 +98,7 @@ def test_mavproxy_on_the_default_udp_port_layout(tmp_path):
     try:
         with BridgeProcess("--no-gcs-failsafe", links=(f"udpout:127.0.0.1:{port}",)):
             assert mp.wait_for("Detected vehicle 1:1"), mp.text()
-            assert mp.wait_for("Received 28 parameters", 20), mp.text()
+            assert mp.wait_for(f"Received {len(PARAMS)} parameters", 20), mp.text()
             mp.send("mode MANUAL")
             assert mp.wait_for("DO_SET_MODE: ACCEPTED"), mp.text()
     finally:

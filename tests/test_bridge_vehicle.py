@@ -139,3 +139,34 @@ def test_mission_items_checked(vehicle):
     v.set_mode(AUTO)
     assert v.active_target() == pytest.approx((-80.0, -50.0), abs=1e-6)
     assert v.mode == AUTO and MANUAL == 0
+
+
+def test_autopilot_tuning_applies_at_restart(vehicle):
+    v = vehicle
+    if not hasattr(v.ens, "settings"):
+        pytest.skip("this engine has no autopilot settings")
+    v.set_param("SAIL_HEEL_MAX", 30.0)
+    assert v.ens.settings.heel_limit == pytest.approx(math.radians(40.0))  # not yet
+    v.set_param("WP_RADIUS", 7.0)
+    v.reboot()
+    assert v.ens.settings.heel_limit == pytest.approx(math.radians(30.0))
+    assert v.ens.settings.arrival_radius == 7.0
+
+
+def test_wind_source_estimate(ti_cpu):
+    """--wind-source estimate: WIND reports the wind estimator's vector, fed from the simulation."""
+    live = pytest.importorskip("estimation.live")
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    v = Vehicle(ParamStore(), frames.Home(), seed=2, make_engine=TaichiEnsemble,
+                make_estimator=lambda boat, seed: live.WindEstimatorService(boat, seed=seed))
+    assert v.wind_reported() is None  # no estimate before the first sample
+    v.arm(True)
+    v.step_to(30.0, now=0.0)
+    est = v.wind_reported()
+    truth = (v.snap["wind_x"], v.snap["wind_y"])
+    assert est != truth
+    assert math.hypot(est[0] - truth[0], est[1] - truth[1]) < 3.0
+    proto = Protocol(v)
+    w = decode(proto, proto.build("WIND"))
+    assert w.direction == pytest.approx(frames.wind_from_deg(*est), abs=1e-3)
