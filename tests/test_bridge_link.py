@@ -260,3 +260,33 @@ def test_cli_errors_exit_2():
                            timeout=60)
         assert r.returncode == 2, (args, r.stderr)
         assert needle in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_params_file_kept_across_restarts(tmp_path):
+    import json
+
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps({"WP_RADIUS": 22.0, "BOAT_LENGTH": 9.0}))
+    with BridgeProcess("--params", str(path), "--no-gcs-failsafe", "--length", "7") as b:
+        conn = b.connect()
+        try:
+            assert conn.wait_heartbeat(timeout=5)
+            for name, value in (("WP_RADIUS", 22.0), ("BOAT_LENGTH", 9.0)):
+                conn.mav.param_request_read_send(1, 1, name.encode(), -1)
+                assert recv(conn, "PARAM_VALUE", 3, cond=lambda m, n=name: m.param_id == n).param_value == value
+            conn.mav.param_set_send(1, 1, b"SERVO1_REVERSED", 1, M.MAV_PARAM_TYPE_INT32)
+            assert recv(conn, "PARAM_VALUE", 3, cond=lambda m: m.param_id == "SERVO1_REVERSED").param_value == 1
+        finally:
+            conn.close()
+    assert "BOAT_LENGTH 9" in b.log() and "not used" in b.log()  # the file wins over --length, and says so
+    assert json.loads(path.read_text())["SERVO1_REVERSED"] == 1
+
+
+def test_taichi_sail_bridge_command():
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "taichi_sail.cli", "bridge", "--link", "tcpin:127.0.0.1:0",
+                        "--duration", "0.5"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert "bridge: ready" in r.stderr and "stopped after" in r.stderr
