@@ -31,6 +31,13 @@ SAIL_ATTACK = 0.5
 """Angle of attack the helmsman trims the sail to, rad: f1 peaks at |Arg v_WS| ~ 2.6 rad,
 i.e. pi - 2.6 ~ 0.54 rad between the apparent wind and the chord."""
 
+TACK_BUILD_TWA = math.radians(100.0)
+TACK_BUILD_S = 10.0
+"""Before a tack the helmsman bears away to this true-wind angle for this long: from
+close-hauled (1 to 2 m/s) the seed's boat stalls head to wind; at 4 to 6 m/s it comes
+through (a boat that still stalls falls off and comes round the other way: a side change
+all the same)."""
+
 CLOSE_HAULED_TWA = math.radians(60.0)
 """True-wind angle of the close-hauled legs, rad. The seed's boat makes almost no ground
 to windward at any angle (measured velocity made good upwind about 0 at 50 to 80 deg with
@@ -57,7 +64,8 @@ SCENARIOS = {
     "beam_reach": Scenario("beam_reach", "heading", twa=math.pi / 2.0,
                            description="beam reach, true wind on the port beam, no manoeuvres"),
     "close_hauled": Scenario("close_hauled", "beat", twa=CLOSE_HAULED_TWA, tack_every=60.0,
-                             description="close-hauled at 60 deg to the true wind, a tack every 60 s"),
+                             description="close-hauled at 60 deg to the true wind, a tack every 60 s (bear away "
+                                         "to 100 deg for 10 s for speed, then the helm hard over)"),
     "run": Scenario("run", "heading", twa=math.radians(170.0),
                     description="running 170 deg off the mean wind, sail out"),
     "passage": Scenario("passage", "passage", target=(400.0, 300.0),
@@ -166,6 +174,8 @@ def simulate(scenario: Scenario | str, n_runs: int, duration: float, seed: int =
     helm = Helmsman(n_runs)
     side = np.ones(n_runs)  # +1: wind on the port side (heading = from-direction - twa)
     last_tack = np.zeros(n_runs)
+    phase = np.zeros(n_runs)  # beat: 0 sailing, 1 building speed, 2 turning
+    phase_t = np.zeros(n_runs)
     autopilot = False
     if scenario.mode == "passage":
         autopilot = _has_autopilot(ens) if use_autopilot is None else use_autopilot
@@ -192,24 +202,38 @@ def simulate(scenario: Scenario | str, n_runs: int, duration: float, seed: int =
         if scenario.mode == "heading":
             heading = np.full(n_runs, -scenario.twa)  # mean wind from 0 rad, on the port side
         elif scenario.mode == "beat":
-            due = (t - last_tack >= scenario.tack_every) & (t > 0)
-            side = np.where(due, -side, side)
-            tacks += due
-            last_tack = np.where(due, t, last_tack)
-            heading = from_dir - side * scenario.twa
+            due = (phase == 0) & (t - last_tack >= scenario.tack_every - TACK_BUILD_S) & (t > 0)
+            phase = np.where(due, 1, phase)
+            phase_t = np.where(due, t, phase_t)
+            turn = (phase == 1) & (t - phase_t >= TACK_BUILD_S)
+            phase = np.where(turn, 2, phase)
+            side = np.where(turn, -side, side)
+            tacks += turn
+            last_tack = np.where(turn, t, last_tack)
+            heading = np.where(phase == 1, from_dir - side * TACK_BUILD_TWA, from_dir - side * scenario.twa)
+            err = wrap(heading - state[:, 4])
+            turning = phase == 2
+            phase = np.where(turning & (np.abs(err) < math.radians(20.0)), 0, phase)
+            # a boat that fell back onto its old side stays there until the next tack
+            actual = np.sign(wrap(from_dir - state[:, 4]) + 1e-12)
+            stalled = (phase == 0) & (actual != side) & (np.abs(err) > math.radians(60.0))
+            side = np.where(stalled, actual, side)
+            heading = np.where(stalled, from_dir - side * scenario.twa, heading)
         else:
             heading = None
             if not autopilot:
                 heading, side, n_new = _passage_heading(state, from_dir, scenario.target, side)
                 tacks += n_new
         if heading is not None:
-            ens.command(rudder=helm.rudder(state, heading), sail=helm.sail(state, wind))
+            rudder = helm.rudder(state, heading)
+            if scenario.mode == "beat":  # helm hard over through the tack
+                rudder = np.where(turning, -np.sign(err) * setup.limits.rudder_max, rudder)
+            ens.command(rudder=rudder, sail=helm.sail(state, wind))
         ens.advance(RECORD_STEPS)
     if autopilot:
-        try:
-            tacks = np.asarray(ens.get("tacks"), dtype=int)
-        except (KeyError, ValueError, AttributeError):
-            pass
+        tacks = np.asarray(ens.get("tacks"), dtype=int)
+    if scenario.mode == "beat":
+        tacks = side_changes(out_state, out_wind)
     t = np.arange(n_t) * RECORD_STEPS * setup.dt
     return Truth(t, out_state, out_rudder, out_sail, out_wind, out_status, scenario.name,
                  list(setup.designs), [WindParams(*w) for w in setup.wind], tacks)
@@ -229,6 +253,24 @@ def _passage_heading(state, from_dir, target, side, margin=math.radians(10.0)):
     arrived = np.hypot(target[0] - state[:, 0], target[1] - state[:, 1]) < 10.0
     heading = np.where(arrived, state[:, 4], heading)
     return heading, new_side, n_new
+
+
+def side_changes(state: np.ndarray, wind: np.ndarray, hold: int = 50) -> np.ndarray:
+    """(n_runs,) how often the true wind changed sides of the boat for good (held ``hold``
+    records, 5 s): tacks or gybes actually made, not just attempted."""
+    from_dir = np.arctan2(-wind[..., 1], -wind[..., 0])
+    side = np.sign(wrap(from_dir - state[..., 4]))
+    out = np.zeros(state.shape[0], dtype=int)
+    for r in range(state.shape[0]):
+        current = side[r, 0]
+        run_len = 0
+        for s in side[r, 1:]:
+            run_len = run_len + 1 if s != current else 0
+            if run_len >= hold:
+                out[r] += 1
+                current = s
+                run_len = 0
+    return out
 
 
 def running(truth: Truth) -> np.ndarray:
