@@ -153,6 +153,7 @@ def machine_info() -> dict:
     import numpy as np
 
     info = {"platform": platform.platform(), "python": platform.python_version(), "cpu_count": os.cpu_count(),
+            "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
             "numpy": np.__version__, "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     try:
         from importlib.metadata import version
@@ -208,8 +209,8 @@ def format_table(result: dict) -> str:
     lines = [f"taichi-sail bench: arch {result['settings']['arch']}, {m.get('cpu', '?')} ({m['cpu_count']} cores), "
              f"taichi {m.get('taichi', '?')}, numpy {m['numpy']}; median of {result['settings']['repeats']} repeats",
              "",
-             f"{'N boats':>9}  {'precision':>9}  {'Taichi boat-steps/s':>20}  {'NumPy boat-steps/s':>19}  "
-             f"{'Taichi/NumPy':>12}  {'steps/repeat':>12}"]
+             f"{'N boats':>9}  {'engine, precision':>24}  {'Taichi boat-steps/s':>20}  {'NumPy boat-steps/s':>19}  "
+             f"{'Taichi/NumPy':>12}  {'CPU us/boat-step Taichi, NumPy':>31}  {'steps/repeat':>12}"]
     order = {p: i for i, p in enumerate(result["settings"]["precisions"])}
     engines = sorted({(r["engine"], r["precision"]) for r in rows if r["engine"] != "numpy"},
                      key=lambda e: (e[0] != "taichi", e[0], order.get(e[1], 9)))
@@ -220,11 +221,20 @@ def format_table(result: dict) -> str:
                 continue
             base = numpy_rate.get(n)
             ratio = f"{r['boat_steps_per_s'] / base:.1f}x" if base else "-"
-            label = precision if engine == "taichi" else f"{precision} {engine}"
-            lines.append(f"{n:>9,}  {label:>9}  {_fmt_rate(r['boat_steps_per_s']):>20}  {_fmt_rate(base):>19}  "
-                         f"{ratio:>12}  {r['steps']:>12,}")
+            label = f"{engine} {precision}"
+            np_row = by.get(("numpy", "f64", n))
+            cpu = f"{r['cpu_us_per_boat_step']:.3f}, " + (f"{np_row['cpu_us_per_boat_step']:.3f}" if np_row else "-")
+            lines.append(f"{n:>9,}  {label:>24}  {_fmt_rate(r['boat_steps_per_s']):>20}  {_fmt_rate(base):>19}  "
+                         f"{ratio:>12}  {cpu:>31}  {r['steps']:>12,}")
     lines.append("")
-    lines.append("NumPy is float64 only; its column repeats on the f32 rows for the ratio.")
+    lines.append("NumPy is float64 only; its column repeats on the f32 rows for the ratio. CPU us/boat-step is "
+                 "process CPU time (all threads) per boat-step: unlike the wall-clock rates it does not depend on "
+                 "what else the machine runs.")
+    load = m.get("load_average")
+    if load:
+        lines.append(f"Load average when the run ended: {load[0]:.2f} over {m['cpu_count']} cores"
+                     + (" (other work was running: wall-clock rates are low)" if load[0] > 0.5 * m["cpu_count"]
+                        else ""))
     for c in result["compile"]:
         kind = "cache load" if result["settings"]["warm_cache"] else "compile, empty offline cache"
         lines.append(f"Taichi {c['precision']} first launch ({kind}): {c['compile_s']:.2f} s "
@@ -244,13 +254,17 @@ def format_table(result: dict) -> str:
 
 # --- workers (run in their own process) ---------------------------------------------------
 
-def _time_advance(ens, steps: int) -> float:
-    t0 = time.perf_counter()
+def _time_advance(ens, steps: int, cpu: list | None = None) -> float:
+    """Wall seconds of ``advance(steps)`` up to ``ti.sync()``; the process CPU seconds go to ``cpu``."""
+    c0, t0 = time.process_time(), time.perf_counter()
     ens.advance(steps)
     sync = getattr(ens, "sync", None)
     if sync is not None:
         sync()
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    if cpu is not None:
+        cpu.append(time.process_time() - c0)
+    return wall
 
 
 def measure(make_ensemble, n_boats: int, repeats: int, seconds: float, label: dict, min_steps: int = 1) -> dict:
@@ -268,11 +282,13 @@ def measure(make_ensemble, n_boats: int, repeats: int, seconds: float, label: di
         elapsed = _time_advance(ens, probe)
     steps = max(min_steps, min(1_000_000, int(round(seconds * probe / elapsed))))
     _time_advance(ens, steps)  # warm-up
-    times = [_time_advance(ens, steps) for _ in range(repeats)]
+    cpu: list[float] = []
+    times = [_time_advance(ens, steps, cpu) for _ in range(repeats)]
     median = statistics.median(times)
     running = float((ens.get("status") == 0).mean())
     return {**label, "n_boats": n_boats, "steps": steps, "repeats": repeats, "seconds_median": median,
             "seconds_min": min(times), "seconds_max": max(times), "boat_steps_per_s": n_boats * steps / median,
+            "cpu_us_per_boat_step": statistics.median(cpu) / (n_boats * steps) * 1e6,
             "running_fraction": running}
 
 
@@ -313,9 +329,23 @@ def _taichi_worker(spec: dict) -> dict:
 # Keep targets far enough away that no boat ARRIVES during the measurement (stopped boats
 # cost nothing and would inflate the rate; ``running_fraction`` in each row shows it).
 # ----------------------------------------------------------------------------------------
+AUTOPILOT_SIZES = (10_000, 100_000)
+
+
 def autopilot_rows(make, spec: dict, label: dict) -> list[dict]:
-    """Autopilot throughput rows for the Taichi worker (none until issue 3 adds them)."""
-    return []
+    """The same ensembles sailed by the in-kernel autopilot toward a target 1000 m away (so
+    none arrives while timed), at N = 10,000 and 100,000 (or the sizes asked for, if smaller)."""
+    from .autopilot import DEFAULT_ANGLES
+
+    def make_sailing(n):
+        ens = make(n)
+        ens.set_polar_angles(DEFAULT_ANGLES)
+        ens.set_autopilot(True, -700.0, -700.0)
+        return ens
+
+    sizes = [n for n in AUTOPILOT_SIZES if n <= max(spec["sizes"])] or [max(spec["sizes"])]
+    return [measure(make_sailing, n, spec["repeats"], spec["seconds"], {**label, "engine": "taichi+autopilot"},
+                    min_steps=TAICHI_MIN_STEPS) for n in sizes]
 
 
 def _numpy_worker(spec: dict) -> dict:

@@ -17,12 +17,14 @@ def test_bench_quick_writes_json_and_prints_a_table(tmp_path, capsys):
     data = json.loads((out / "bench.json").read_text())
     assert data["settings"]["sizes"] == [100, 1000] and data["settings"]["repeats"] == 2
     rows = {(r["engine"], r["precision"], r["n_boats"]): r for r in data["rows"]}
-    assert set(rows) == {("taichi", "f64", 100), ("taichi", "f64", 1000), ("numpy", "f64", 100),
-                         ("numpy", "f64", 1000)}
+    assert {("taichi", "f64", 100), ("taichi", "f64", 1000), ("numpy", "f64", 100),
+            ("numpy", "f64", 1000)} <= set(rows)
+    assert {e for e, _, _ in rows} <= {"taichi", "numpy", "taichi+autopilot"}
     for r in rows.values():
         assert r["boat_steps_per_s"] == pytest.approx(r["n_boats"] * r["steps"] / r["seconds_median"])
         assert r["seconds_min"] <= r["seconds_median"] <= r["seconds_max"]
         assert r["running_fraction"] == 1.0  # no boat stopped during the measurement
+        assert r["cpu_us_per_boat_step"] > 0
     (compile_row,) = data["compile"]
     assert compile_row["precision"] == "f64" and compile_row["compile_s"] > 0
     mem = data["memory"]
