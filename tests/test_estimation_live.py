@@ -187,6 +187,7 @@ def test_estimate_live_refuses_a_bad_link():
     assert proc.returncode == 2 and "--link" in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_estimate_live_against_the_bridge():
     testing = pytest.importorskip("bridge.testing")
     bridge = testing.BridgeProcess("--speedup", "4", "--no-gcs-failsafe", "--seed", "3")
