@@ -9,9 +9,11 @@ seconds, degrees for angles, microseconds for PWM.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,24 +47,33 @@ BOAT_PARAM_NAMES = {
 }
 WIND_PARAM_NAMES = {"SIM_WIND_SPD": "mean", "SIM_WIND_SPD_SD": "std", "SIM_WIND_DIR_SD": "dir_std"}
 
-AUTOPILOT_PARAM_NAMES = {  # MAVLink name -> (AutopilotSettings field, shown in degrees?)
-    "SAIL_AP_KP": ("k_p", False),
-    "SAIL_AP_KD": ("k_d", False),
-    "SAIL_WIND_TC": ("wind_time_constant", False),
-    "SAIL_TACK_HYST": ("tack_hysteresis", True),
-    "SAIL_TACK_MIN_T": ("min_tack_interval", False),
-    "SAIL_HEEL_MAX": ("heel_limit", True),
-    "SAIL_HEEL_EASE": ("heel_ease", False),
-    "SAIL_LEEWAY_MAX": ("max_leeway_correction", True),
-}
-"""The engine autopilot's tuning (taichi_sail.autopilot.AutopilotSettings), applied when the
-simulation (re)starts: the engine takes its settings when it is built."""
+def autopilot_param_names() -> dict[str, str]:
+    """MAVLink name -> field of the engine autopilot's tuning (taichi_sail.autopilot.AutopilotSettings),
+    in SI units as there, one parameter per field (arrival_radius is WP_RADIUS). Derived from the
+    dataclass, so the table follows the autopilot as it changes. Empty without an engine autopilot."""
+    try:
+        from taichi_sail.autopilot import AutopilotSettings
+    except ImportError:
+        return {}
+    names = {}
+    for f in dataclasses.fields(AutopilotSettings):
+        if f.name != "arrival_radius":
+            names[("AP_" + f.name.upper())[:16]] = f.name
+    return names
 
-AUTOPILOT_BOUNDS = {"k_p": (0.0, 20.0), "k_d": (0.0, 50.0), "wind_time_constant": (0.01, 600.0),
-                    "tack_hysteresis": (0.0, 0.5), "min_tack_interval": (0.0, 600.0),
-                    "heel_limit": (0.0, math.pi / 2), "heel_ease": (0.0, 100.0),
-                    "max_leeway_correction": (0.0, 1.0)}
-"""Accepted ranges, SI (those AutopilotSettings validates)."""
+
+def _autopilot_bounds(field: str) -> tuple[float, float]:
+    """The range AutopilotSettings accepts for a field, read from the error it gives for a huge value."""
+    from taichi_sail.autopilot import AutopilotSettings
+
+    try:
+        AutopilotSettings(**{field: 1e300})
+    except ParameterError as exc:
+        m = re.search(r"\[([-+0-9.eE]+), ([-+0-9.eE]+)\]", exc.accepted)
+        if m:
+            return float(m.group(1)), float(m.group(2))
+    return -1e9, 1e9
+
 
 
 def _table() -> tuple[ParamDef, ...]:
@@ -86,19 +97,14 @@ def _table() -> tuple[ParamDef, ...]:
             ParamDef(f"SERVO{n}_TRIM", 1500, 800, 2200, integer=True, group="servo"),
             ParamDef(f"SERVO{n}_REVERSED", 0, 0, 1, integer=True, group="servo"),
         ]
-    try:
+    ap_names = autopilot_param_names()
+    if ap_names:  # an engine without its own autopilot: the bridge's fallback pilot has no such tuning
         from taichi_sail.autopilot import AutopilotSettings
 
         settings = AutopilotSettings()
-    except ImportError:  # an engine without its own autopilot: the bridge's fallback pilot has no such tuning
-        settings = None
-    if settings is not None:
-        for pname, (field, degrees) in AUTOPILOT_PARAM_NAMES.items():
-            low, high = AUTOPILOT_BOUNDS[field]
-            value = getattr(settings, field)
-            if degrees:
-                low, high, value = math.degrees(low), math.degrees(high), math.degrees(value)
-            rows.append(ParamDef(pname, value, low, high, group="autopilot_tuning", doc=field))
+        for pname, field in ap_names.items():
+            low, high = _autopilot_bounds(field)
+            rows.append(ParamDef(pname, getattr(settings, field), low, high, group="autopilot_tuning", doc=field))
     rows += [
         ParamDef("WP_RADIUS", 10.0, 1.0, 100.0, group="autopilot", doc="arrival radius, m"),
         ParamDef("SAIL_NO_GO_ANGLE", 45.0, 10.0, 90.0, group="autopilot",
@@ -200,17 +206,20 @@ class ParamStore:
         v = self.values if values is None else values
         return WindParams(mean=v["SIM_WIND_SPD"], std=v["SIM_WIND_SPD_SD"], dir_std=math.radians(v["SIM_WIND_DIR_SD"]))
 
-    def autopilot_settings(self):
+    def autopilot_settings(self, values: dict | None = None):
         """AutopilotSettings from the SAIL_* tuning parameters (None when the engine has no autopilot)."""
-        if "SAIL_AP_KP" not in INDEX:
+        names = {p.name: p.doc for p in PARAMS if p.group == "autopilot_tuning"}
+        if not names:
             return None
         from taichi_sail.autopilot import AutopilotSettings
 
-        kwargs = {}
-        for pname, (field, degrees) in AUTOPILOT_PARAM_NAMES.items():
-            value = self.values[pname]
-            kwargs[field] = math.radians(value) if degrees else value
-        return AutopilotSettings(arrival_radius=self.values["WP_RADIUS"], **kwargs)
+        v = self.values if values is None else values
+        kwargs = {field: v[pname] for pname, field in names.items()}
+        try:
+            return AutopilotSettings(arrival_radius=v["WP_RADIUS"], **kwargs)
+        except ParameterError as exc:  # name the MAVLink parameter, not the field
+            pname = next((p for p, f in names.items() if f == exc.name), exc.name)
+            raise ParameterError(pname, exc.value, exc.accepted) from None
 
     def servo(self, n: int) -> ServoRange:
         v = self.values

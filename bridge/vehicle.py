@@ -300,6 +300,8 @@ class Vehicle:
                 raise Refused("rejected", f"{name}: disarm to change the boat or wind")
             self.params.boat(new)  # validate as the model does
             self.params.wind(new)
+        if p.group == "autopilot_tuning":
+            self.params.autopilot_settings(new)
         self.params.values = new
         self.params.save()
         if p.group in ("boat", "wind"):

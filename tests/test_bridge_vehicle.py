@@ -145,12 +145,17 @@ def test_autopilot_tuning_applies_at_restart(vehicle):
     v = vehicle
     if not hasattr(v.ens, "settings"):
         pytest.skip("this engine has no autopilot settings")
-    v.set_param("SAIL_HEEL_MAX", 30.0)
-    assert v.ens.settings.heel_limit == pytest.approx(math.radians(40.0))  # not yet
+    before = v.ens.settings.heel_limit
+    v.set_param("AP_HEEL_LIMIT", 0.5)
+    assert v.ens.settings.heel_limit == before  # not yet
     v.set_param("WP_RADIUS", 7.0)
     v.reboot()
-    assert v.ens.settings.heel_limit == pytest.approx(math.radians(30.0))
+    assert v.ens.settings.heel_limit == 0.5
     assert v.ens.settings.arrival_radius == 7.0
+    with pytest.raises(ParameterError, match="AP_HEEL_LIMIT"):
+        v.set_param("AP_HEEL_LIMIT", 3.0)
+    with pytest.raises(ParameterError, match="AP_HEEL_LIMIT"):
+        v.set_param("AP_HEEL_LIMIT", 1.5708)  # just above pi/2: refused by the autopilot's own check
 
 
 def test_wind_source_estimate(ti_cpu):
