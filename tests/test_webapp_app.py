@@ -24,9 +24,11 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic"
 
 
 @pytest.fixture(scope="module")
-def server():
-    """``python -m webapp --port 0``; yields its base URL once /api/health answers; ended after."""
-    env = dict(os.environ, ENABLE_TAICHI_HEADER_PRINT="0", PYTHONUNBUFFERED="1")
+def server(tmp_path_factory):
+    """``python -m webapp --port 0``; yields its base URL once /api/health answers; ended after.
+    Its polar cache is a fresh folder, so no test depends on what an earlier run cached."""
+    env = dict(os.environ, ENABLE_TAICHI_HEADER_PRINT="0", PYTHONUNBUFFERED="1",
+               TAICHI_SAIL_CACHE=str(tmp_path_factory.mktemp("polar-cache")))
     log = open(ARTIFACTS_LOG(), "w")
     proc = subprocess.Popen([sys.executable, "-m", "webapp", "--host", "127.0.0.1", "--port", "0"], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=log, text=True, env=env)
@@ -353,6 +355,7 @@ def test_autopilot_mode_steers_by_itself_or_says_it_is_not_there(page):
         return
     page.check("#mode-autopilot")
     page.wait_for_function("document.body.dataset.mode === 'autopilot'", timeout=5000)
+    assert "autopilot angles:" in page.inner_text("#mode-note")
     page.fill("#target_x", "-200")
     page.fill("#target_y", "-100")
     page.select_option("#speed", "20")
@@ -365,3 +368,25 @@ def test_autopilot_mode_steers_by_itself_or_says_it_is_not_there(page):
     start = math.hypot(-200, -100)
     assert float(page.inner_text("#ro-distance").split()[0]) < start - 20  # closing on the target
     shot(page.locator("#top-view"), "webapp-top-view-autopilot.png")
+
+
+@pytest.mark.slow
+def test_compute_polar_in_a_child_process_while_the_boat_keeps_sailing(server):
+    from websockets.sync.client import connect
+
+    with connect(server.replace("http://", "ws://") + "/ws", open_timeout=10) as ws:
+        sid = json.loads(ws.recv(timeout=10))["session"]
+        first = json.loads(ws.recv(timeout=10))
+        if not first["autopilot_available"]:
+            pytest.skip("the engine has no autopilot yet")
+        far = {"length": 6.5, "width_ratio": 0.33, "target_x": 0, "target_y": -950}  # still sailing at the end
+        r = httpx.post(f"{server}/api/sessions/{sid}/setup", json=far)
+        assert r.status_code == 200
+        ws.send(json.dumps({"type": "mode", "mode": "autopilot"}))
+        ws.send(json.dumps({"type": "run"}))
+        t0 = time.monotonic()
+        polar = httpx.post(f"{server}/api/sessions/{sid}/polar", json={}, timeout=300)
+        assert polar.status_code == 200, polar.text
+        assert polar.json()["note"] == "autopilot angles: this design's polar"
+        state = httpx.get(f"{server}/api/sessions/{sid}").json()
+        assert state["t"] > 0.5 * (time.monotonic() - t0)  # it sailed in real time meanwhile (speed-up 1)

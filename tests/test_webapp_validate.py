@@ -111,3 +111,17 @@ def test_ui_with_an_absent_backend_is_a_plain_error():
     except subprocess.TimeoutExpired:  # it started serving (and was killed): a Vulkan device is here
         pytest.skip("this machine has a Vulkan device")
     assert proc.returncode == 2 and "arch 'vulkan'" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_pilot_uses_a_cached_polar_and_never_computes_one():
+    import time
+
+    ens = NumpyEnsemble(EnsembleSetup.build(1))
+    pilot = Pilot(ens)
+    if not pilot.available:
+        pytest.skip(f"the engine has no autopilot yet ({pilot.reason})")
+    odd = BoatParams(length=5.123457, width_ratio=0.3111)  # a design nobody has a polar for
+    t0 = time.perf_counter()
+    note = pilot.load_polar(odd)
+    assert time.perf_counter() - t0 < 2.0  # a polar would take tens of seconds
+    assert note == "autopilot angles: defaults (no cached polar for this design)"

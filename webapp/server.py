@@ -9,6 +9,8 @@ HTTP (JSON):
 - ``POST /api/sessions/{id}/setup`` the whole set-up -> a fresh boat at the start, paused;
 - ``POST /api/sessions/{id}/target`` ``{target_x, target_y}`` -> moves the target (also mid-run);
 - ``POST /api/sessions/{id}/ensemble`` ``{ensemble_boats, ensemble_duration}`` -> fan and histogram SVG;
+- ``POST /api/sessions/{id}/polar`` computes this tab's design's polar in a child process
+  (tens of seconds; the tabs keep sailing) and gives it to the autopilot;
 - ``GET /api/health`` sessions open, the simulation thread and how many threads ever ran Taichi.
 
 WebSocket ``/ws``: the server opens a session and says ``{"type": "hello", "session": id}``; the
@@ -37,6 +39,7 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from taichi_sail import views
 
+from . import polar_job
 from .sim import BoatSim, SimThread, run_ensemble
 from .validate import (
     DEFAULT_TARGET,
@@ -305,10 +308,26 @@ def create_app(arch: str = "cpu", precision: str = "f64", sim: SimThread | None 
             "fan": views.fan_view(tracks, setup.target, setup.arrival_radius, result["arrived"], label=label),
             "histogram": views.histogram_view(result["arrival_times"], n),
             "arrived": len(result["arrival_times"]), "boats": n, "autopilot": result["autopilot"],
-            "steering_asked": steering,
+            "steering_asked": steering, "polar_note": result["polar_note"],
             "arrival_times": result["arrival_times"], "status": result["status"],
             "wall_s": time.monotonic() - t0,
         })
+
+    async def api_polar(request: Request):
+        s = session_of(request)
+        if s is None:
+            return JSONResponse({"errors": {"session": "no such session"}}, 404)
+        if not (s.last_snapshot or {}).get("autopilot_available"):
+            return JSONResponse({"errors": {"polar": "this engine has no autopilot"}}, 409)
+        try:
+            wall = await polar_job.compute(s.boat.setup.boat)
+        except RuntimeError as exc:
+            return JSONResponse({"errors": {"polar": str(exc)}}, 500)
+        async with s.lock:
+            note = await sim.run(s.boat.reload_polar)
+            s.last_snapshot = await sim.run(s.boat.snapshot)
+        await s.send_frame()
+        return JSONResponse({"ok": True, "note": note, "wall_s": wall})
 
     async def api_health(request: Request):
         return JSONResponse({"ok": True, "sessions": len(sessions), "taichi": getattr(request.app.state, "taichi",
@@ -349,6 +368,7 @@ def create_app(arch: str = "cpu", precision: str = "f64", sim: SimThread | None 
         Route("/api/sessions/{sid}/setup", api_setup, methods=["POST"]),
         Route("/api/sessions/{sid}/target", api_target, methods=["POST"]),
         Route("/api/sessions/{sid}/ensemble", api_ensemble, methods=["POST"]),
+        Route("/api/sessions/{sid}/polar", api_polar, methods=["POST"]),
         Route("/api/health", api_health),
         WebSocketRoute("/ws", ws_endpoint),
         Mount("/static", StaticFiles(directory=STATIC), name="static"),

@@ -93,6 +93,10 @@ def _on_sim_thread(method):
     return wrapper
 
 
+class _NotCached(Exception):
+    """Raised inside autopilot_angles when a design's polar would have to be computed."""
+
+
 class Pilot:
     """Adapter over the engine's planned autopilot API, ``ens.set_autopilot(enabled, target_x,
     target_y, arrival_radius)``. Where the engine lacks it, ``available`` is False and the boat
@@ -110,6 +114,28 @@ class Pilot:
                 self.reason = ""
             except (NotImplementedError, AttributeError, TypeError) as exc:
                 self.reason = f"set_autopilot() failed: {exc}"
+
+    def load_polar(self, design) -> str:
+        """Give the autopilot this design's polar angles if they are cached (memory or disk);
+        computing a polar takes tens of seconds on the one simulation thread, which would stall
+        every tab, so an uncached design sails with the autopilot's default angles. Returns a
+        note for the page."""
+        if not self.available or not callable(getattr(self.ens, "set_polar_angles", None)):
+            return ""
+        try:
+            from taichi_sail.polar import autopilot_angles
+        except ImportError:
+            return "autopilot angles: defaults (no polar module)"
+
+        def not_cached(setup):
+            raise _NotCached
+
+        try:
+            angles = autopilot_angles([design], not_cached)
+        except _NotCached:
+            return "autopilot angles: defaults (no cached polar for this design)"
+        self.ens.set_polar_angles(angles[0])
+        return "autopilot angles: this design's polar"
 
     def engage(self, enabled: bool, target, radius: float) -> bool:
         if not self.available:
@@ -138,6 +164,7 @@ class BoatSim:
         self.rudder_cmd, self.sail_cmd = 0.0, math.pi / 4
         self.track: list[tuple[float, float]] = []
         self.arrived_at: float | None = None
+        self.polar_note = ""
 
     @_on_sim_thread
     def configure(self, setup: Setup) -> dict:
@@ -147,6 +174,7 @@ class BoatSim:
         ens = TaichiEnsemble(EnsembleSetup.build(1, setup.boat, setup.wind, seed=setup.seed))
         self.ens, self.setup = ens, setup
         self.pilot = Pilot(ens)
+        self.polar_note = self.pilot.load_polar(setup.boat)
         self.arrived_at = None
         self.track = [(0.0, 0.0)]
         self.rudder_cmd, self.sail_cmd = float(ens.get("rudder_cmd")[0]), float(ens.get("sail_cmd")[0])
@@ -160,6 +188,13 @@ class BoatSim:
             if self.pilot is not None and self.pilot.available:
                 self.pilot.engage(False, self.setup.target, self.setup.arrival_radius)
             self.ens.command(rudder=self.rudder_cmd, sail=self.sail_cmd)
+
+    @_on_sim_thread
+    def reload_polar(self) -> str:
+        """Look the design's polar up again (after a polar job cached it)."""
+        if self.pilot is not None:
+            self.polar_note = self.pilot.load_polar(self.setup.boat)
+        return self.polar_note
 
     @_on_sim_thread
     def set_mode(self, mode: str) -> str:
@@ -223,13 +258,18 @@ class BoatSim:
         snap = {name: float(e.get(name)[0]) for name in SHOWN}
         status = int(e.get("status")[0])
         w = e.wind_at()[0]
-        snap.update(t=float(e.t), status=STATUS_NAMES.get(status, str(status)), wind_x=float(w[0]),
-                    wind_y=float(w[1]), mode=self.mode, rudder_cmd=self.rudder_cmd if self.mode == "manual"
-                    else snap.get("rudder_cmd", 0.0), sail_cmd=self.sail_cmd if self.mode == "manual"
-                    else snap.get("sail_cmd", 0.0),
-                    autopilot_available=bool(self.pilot and self.pilot.available),
-                    autopilot_note=self.pilot.reason if self.pilot else "", tacks=self.pilot.tacks()
-                    if self.pilot else None)
+        manual = self.mode == "manual"
+        pilot = self.pilot
+        snap.update(
+            t=float(e.t), status=STATUS_NAMES.get(status, str(status)), wind_x=float(w[0]), wind_y=float(w[1]),
+            mode=self.mode,
+            # in manual mode the page's commands; under the autopilot the ones it computed
+            rudder_cmd=self.rudder_cmd if manual else snap["rudder_cmd"],
+            sail_cmd=self.sail_cmd if manual else snap["sail_cmd"],
+            autopilot_available=bool(pilot and pilot.available),
+            autopilot_note=((pilot.reason if pilot else "") or self.polar_note),
+            tacks=pilot.tacks() if pilot else None,
+        )
         snap["track"] = list(self.track)
         return snap
 
@@ -259,7 +299,9 @@ def run_ensemble(sim: SimThread, setup: Setup, n_boats: int, duration: float, mo
     ens = TaichiEnsemble(EnsembleSetup.build(n_boats, setup.boat, setup.wind, seed=setup.seed))
     pilot = Pilot(ens)
     autopilot = mode == "autopilot" and pilot.available
+    polar_note = ""
     if autopilot:
+        polar_note = pilot.load_polar(setup.boat)
         pilot.engage(True, setup.target, setup.arrival_radius)
     else:
         ens.command(rudder=rudder, sail=sail)
@@ -295,5 +337,6 @@ def run_ensemble(sim: SimThread, setup: Setup, n_boats: int, duration: float, mo
         "status": [STATUS_NAMES.get(int(s), str(int(s))) for s in status],
         "arrived": [bool(s == ARRIVED) for s in status],
         "autopilot": autopilot,
+        "polar_note": polar_note,
         "t_end": float(ens.t),
     }

@@ -140,8 +140,10 @@ function onFrame(m) {
   $("pause").disabled = !(m.status === "running" && r.t_s > 0);
   $("pause").textContent = m.running ? "Pause" : "Resume";
   $("mode-autopilot").disabled = !m.autopilot_available;
-  $("mode-note").textContent = m.autopilot_available ? (m.tacks !== null && m.tacks !== undefined ?
-    `tacks: ${m.tacks}` : "") : "autopilot not in this engine yet: manual only";
+  $("mode-note").textContent = m.autopilot_available ?
+    [m.tacks !== null && m.tacks !== undefined ? `tacks: ${m.tacks}` : "", m.autopilot_note].filter(Boolean).join("; ")
+    : "autopilot not in this engine yet: manual only";
+  $("compute-polar").hidden = !(m.autopilot_available && (m.autopilot_note || "").includes("no cached polar"));
   if (!m.autopilot_available && m.mode === "manual") document.querySelector("input[value=manual]").checked = true;
   document.body.dataset.t = r.t_s;
   document.body.dataset.running = m.running;
@@ -220,6 +222,7 @@ function bindControls() {
     }
   });
   $("run-ensemble").addEventListener("click", runEnsemble);
+  $("compute-polar").addEventListener("click", computePolar);
 }
 
 async function sendTarget() {
@@ -227,6 +230,20 @@ async function sendTarget() {
   const body = { target_x: rawValue("target_x"), target_y: rawValue("target_y") };
   const { data } = await postJSON(`/api/sessions/${state.session}/target`, body);
   showErrors(data.errors || {}, ["target_x", "target_y"]);
+}
+
+async function computePolar() {
+  if (!state.session) return;
+  const button = $("compute-polar");
+  button.disabled = true;
+  button.textContent = "computing polar (tens of seconds)…";
+  try {
+    const { status, data } = await postJSON(`/api/sessions/${state.session}/polar`, {});
+    if (status !== 200) $("mode-note").textContent = Object.values(data.errors || {}).join("; ");
+  } finally {
+    button.disabled = false;
+    button.textContent = "compute polar";
+  }
 }
 
 async function runEnsemble() {
@@ -244,7 +261,7 @@ async function runEnsemble() {
       $("ensemble-note").textContent = `${data.arrived} of ${data.boats} arrived ` +
         `(${data.autopilot ? "autopilot" : "fixed controls"}` +
         `${data.steering_asked === "autopilot" && !data.autopilot ? ": no autopilot in this engine yet" : ""}; ` +
-        `${data.wall_s.toFixed(1)} s)`;
+        `${data.wall_s.toFixed(1)} s)${data.polar_note ? "; " + data.polar_note : ""}`;
     } else {
       $("ensemble-note").textContent = "";
     }
