@@ -18,6 +18,10 @@ from .protocol import TICK
 INPUT_SHARE = 0.5
 """Largest share of each tick spent reading and handling input."""
 
+SIM_SHARE = 0.6
+"""Share of a tick the simulation may take; what does not fit is carried over (and beyond
+MAX_CATCH_UP dropped), so telemetry keeps its rates at any --speedup."""
+
 MAX_CATCH_UP = 0.25
 """Largest wall-clock lag (s) made up by running the simulation faster; beyond it the
 simulation drops the time (and counts it) rather than falling ever further behind."""
@@ -61,8 +65,10 @@ class Server:
                     debt = MAX_CATCH_UP * max(1.0, self.speedup)
                 n = int(debt / dt + 1e-9)
                 if n:
-                    self.stats["steps"] += self.vehicle.step_to(self.vehicle.ens.t + n * dt + 1e-12, now)
-                    debt -= n * dt
+                    done = self.vehicle.step_to(self.vehicle.ens.t + n * dt + 1e-12, now,
+                                                deadline=now + SIM_SHARE * TICK, clock=self.clock)
+                    self.stats["steps"] += done
+                    debt -= done * dt
                 else:
                     self.vehicle.control(now)
                 self.protocol.tick(now)

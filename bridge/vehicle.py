@@ -139,13 +139,18 @@ class Vehicle:
         """Simulated seconds since the bridge started, across restarts of the simulation."""
         return self._boot_offset + self.ens.t
 
-    def step_to(self, sim_time: float, now: float) -> int:
-        """Advance to ``sim_time`` (s), applying controls every CONTROL_PERIOD. Returns steps run."""
+    def step_to(self, sim_time: float, now: float, deadline: float | None = None, clock=None) -> int:
+        """Advance to ``sim_time`` (s), applying controls every CONTROL_PERIOD. Returns steps run.
+
+        With ``deadline`` (a ``clock()`` time) it stops early once the deadline has passed, so
+        a tick never overruns by more than one control period's work."""
         dt = self.ens.dt
         target = int(math.floor(sim_time / dt + 1e-9))
         chunk = max(1, int(round(CONTROL_PERIOD / dt)))
         done = 0
         while self.ens.steps_done < target:
+            if deadline is not None and done and clock() > deadline:
+                break
             self.control(now)
             n = min(target - self.ens.steps_done, chunk - (self.ens.steps_done % chunk))
             self.ens.advance(n)
