@@ -88,3 +88,26 @@ def test_auto_sails_two_waypoint_mission(fast_bridge):
     finally:
         command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
         conn.close()
+
+
+def test_guided_waypoint_as_mavproxy_sends_it(fast_bridge):
+    """MISSION_ITEM_INT with current = 2 (ArduPilot's guided waypoint, MAVProxy's `guided` command)."""
+    conn = fast_bridge.connect()
+    try:
+        assert conn.wait_heartbeat(timeout=5)
+        restart(conn)
+        lat, lon = HOME.latlon(60.0, -100.0)
+        conn.mav.mission_item_int_send(1, 1, 0, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, 2, 1,
+                                       0, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), 0)
+        assert recv(conn, "MISSION_ACK", 3).type == M.MAV_MISSION_ERROR  # not in GUIDED yet
+        assert command(conn, M.MAV_CMD_DO_SET_MODE, 1, 15).result == 0
+        assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+        conn.mav.mission_item_int_send(1, 1, 0, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, 2, 1,
+                                       0, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), 0)
+        assert recv(conn, "MISSION_ACK", 3).type == M.MAV_MISSION_ACCEPTED
+        assert recv(conn, "STATUSTEXT", 15, cond=lambda m: "Reached destination" in m.text) is not None
+        n, e = position(conn)
+        assert math.hypot(n - 60.0, e + 100.0) < 15.0
+    finally:
+        command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        conn.close()
