@@ -63,6 +63,8 @@ def register_eval(sub) -> None:
     p.add_argument("--quick", action="store_true", help="the small size for tests: 2 runs of 60 s, goal suite")
     p.add_argument("--engine", choices=("taichi", "numpy"), default="taichi", help="(default %(default)s)")
     p.add_argument("--no-faults", action="store_true", help="skip the bad-telemetry runs")
+    p.add_argument("--jobs", type=integer, default=1,
+                   help="worker processes, one (suite, scenario) block each (default 1; same numbers)")
     add_boat_options(p)
     add_noise_options(p)
     p.set_defaults(func=run_eval)
@@ -105,7 +107,8 @@ def run_eval(args) -> int:
 
     def progress(msg):
         print(f"estimate-eval: {msg}", file=sys.stderr, flush=True)
-    results = evaluate(cfg, progress=progress)
+    jobs = int(check_real("--jobs", args.jobs, 1, 64))
+    results = evaluate(cfg, progress=progress, jobs=jobs)
     md = markdown(results)
     with atomic_text(out / "estimate-eval.json") as fh:
         fh.write(to_json(results))

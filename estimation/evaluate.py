@@ -127,59 +127,93 @@ def chi2_band(dof: int, runs: int) -> tuple[float, float]:
     return chi2.ppf(0.025, dof * runs) / runs, chi2.ppf(0.975, dof * runs) / runs
 
 
-def evaluate(cfg: EvalConfig, progress=None) -> dict:
-    """Run the evaluation; returns the results as plain data (what the JSON file holds)."""
+def evaluate(cfg: EvalConfig, progress=None, jobs: int = 1) -> dict:
+    """Run the evaluation; returns the results as plain data (what the JSON file holds).
+
+    ``jobs`` > 1 runs the (suite, scenario) blocks in that many worker processes (spawned,
+    each with its own Taichi runtime); the numbers are the same as with one.
+    """
     progress = progress or (lambda msg: None)
-    rows, traces, fault_rows = [], {}, []
-    for s_i, suite in enumerate(cfg.suites):
-        for c_i, name in enumerate(cfg.scenarios):
-            seed = cfg.seed * 1000 + s_i * 100 + c_i
-            winds = [GOAL_WIND] * cfg.runs if suite == "goal" else sweep_winds(seed, cfg.runs)
-            t0 = time.perf_counter()
-            truth = simulate(name, cfg.runs, cfg.duration, seed=seed, boats=cfg.boat, winds=winds, engine=cfg.engine)
-            progress(f"{suite}/{name}: sailed {cfg.runs} boats for {cfg.duration:g} s "
-                     f"({time.perf_counter() - t0:.1f} s)")
-            per = {e: [] for e in ESTIMATORS + BASELINES}
-            for r in range(cfg.runs):
-                stopped = np.nonzero(truth.status[r] != RUNNING)[0]
-                n_valid = int(stopped[0]) if len(stopped) else len(truth.t)
-                if n_valid < 20:
-                    continue
-                t = truth.t[:n_valid]
-                w_true = truth.wind[r, :n_valid]
-                sl = slice(0, n_valid)
-                stream = simulate_sensors(t, truth.state[r, sl], truth.rudder[r, sl], truth.sail[r, sl], w_true,
-                                          cfg.boat, cfg.noise, seed=seed * 100 + r, masthead=True)
-                w0 = wrong_start(w_true[0])
-                for e in ESTIMATORS:
-                    out = run_filter(e, cfg.boat, cfg.noise, cfg.tuning, w0, stream, t)
-                    out.update(t=t, w_true=w_true, run=r)
-                    per[e].append(out)
-                raw = baselines.raw_triangle(stream, t, cfg.boat)
-                for b, w in (("raw_triangle", raw), ("lowpass_triangle", baselines.lowpass(t, raw)),
-                             ("prior", baselines.prior(t, truth.winds[r]))):
-                    per[b].append({"w": w, "P": None, "t": t, "w_true": w_true, "run": r})
-                if cfg.faults and r == 0:
-                    bad, injected = inject_faults(stream, Faults(), seed=seed * 100 + r + 1)
-                    for e in ESTIMATORS:
-                        out = run_filter(e, cfg.boat, cfg.noise, cfg.tuning, w0, bad, t)
-                        se, de = errors(out["w"], w_true)
-                        m = t >= min(SETTLE[e], 0.5 * t[-1])
-                        fault_rows.append({"suite": suite, "scenario": name, "estimator": e, "injected": injected,
-                                           "health": out["health"], "finite": bool(np.all(np.isfinite(out["w"]))),
-                                           "speed_rmse": _rms(se[m]), "dir_rmse_deg": _rms(de[m])})
-                tacks = 0 if truth.tacks is None else int(truth.tacks[r])
-                per["masthead"][-1]["tacks"] = tacks
-            progress(f"{suite}/{name}: estimated ({time.perf_counter() - t0:.1f} s so far)")
-            for e, runs in per.items():
-                if runs:
-                    rows.append(_row(suite, name, e, runs, cfg))
-            if suite == cfg.suites[0]:
-                traces[name] = {e: per[e][0] for e in per if per[e]}
+    blocks = [(s_i, suite, c_i, name) for s_i, suite in enumerate(cfg.suites) for c_i, name in enumerate(cfg.scenarios)]
+    if jobs > 1 and len(blocks) > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=min(jobs, len(blocks)), mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_worker_init, initargs=(cfg.engine,)) as pool:
+            outs = list(pool.map(_eval_block_logged, [(cfg, *b) for b in blocks]))
+    else:
+        outs = [_eval_block(cfg, *b, progress=progress) for b in blocks]
+    rows, fault_rows, traces = [], [], {}
+    for (s_i, _suite, _c_i, name), (b_rows, b_faults, b_traces) in zip(blocks, outs):
+        rows += b_rows
+        fault_rows += b_faults
+        if s_i == 0:
+            traces[name] = b_traces
     results = {"config": _config_dict(cfg), "rows": rows, "faults": fault_rows}
     results["goals"] = check_goals(results)
     results["_traces"] = traces
     return results
+
+
+def _worker_init(engine: str) -> None:
+    if engine == "taichi":
+        from taichi_sail import runtime
+
+        runtime.init("cpu", "f64", cpu_threads=1)
+
+
+def _eval_block_logged(args):
+    import sys
+
+    return _eval_block(*args, progress=lambda msg: print(f"estimate-eval: {msg}", file=sys.stderr, flush=True))
+
+
+def _eval_block(cfg: EvalConfig, s_i: int, suite: str, c_i: int, name: str, progress=None):
+    """One scenario of one suite: its rows, its bad-telemetry rows and run 0's traces."""
+    progress = progress or (lambda msg: None)
+    fault_rows = []
+    seed = cfg.seed * 1000 + s_i * 100 + c_i
+    winds = [GOAL_WIND] * cfg.runs if suite == "goal" else sweep_winds(seed, cfg.runs)
+    t0 = time.perf_counter()
+    truth = simulate(name, cfg.runs, cfg.duration, seed=seed, boats=cfg.boat, winds=winds, engine=cfg.engine)
+    progress(f"{suite}/{name}: sailed {cfg.runs} boats for {cfg.duration:g} s ({time.perf_counter() - t0:.1f} s)")
+    per = {e: [] for e in ESTIMATORS + BASELINES}
+    for r in range(cfg.runs):
+        stopped = np.nonzero(truth.status[r] != RUNNING)[0]
+        n_valid = int(stopped[0]) if len(stopped) else len(truth.t)
+        if n_valid < 20:
+            continue
+        t = truth.t[:n_valid]
+        w_true = truth.wind[r, :n_valid]
+        sl = slice(0, n_valid)
+        stream = simulate_sensors(t, truth.state[r, sl], truth.rudder[r, sl], truth.sail[r, sl], w_true,
+                                  cfg.boat, cfg.noise, seed=seed * 100 + r, masthead=True)
+        w0 = wrong_start(w_true[0])
+        for e in ESTIMATORS:
+            out = run_filter(e, cfg.boat, cfg.noise, cfg.tuning, w0, stream, t)
+            out.update(t=t, w_true=w_true, run=r)
+            per[e].append(out)
+        raw = baselines.raw_triangle(stream, t, cfg.boat)
+        for b, w in (("raw_triangle", raw), ("lowpass_triangle", baselines.lowpass(t, raw)),
+                     ("prior", baselines.prior(t, truth.winds[r]))):
+            per[b].append({"w": w, "P": None, "t": t, "w_true": w_true, "run": r})
+        if cfg.faults and r == 0:
+            bad, injected = inject_faults(stream, Faults(), seed=seed * 100 + r + 1)
+            for e in ESTIMATORS:
+                out = run_filter(e, cfg.boat, cfg.noise, cfg.tuning, w0, bad, t)
+                se, de = errors(out["w"], w_true)
+                m = t >= min(SETTLE[e], 0.5 * t[-1])
+                fault_rows.append({"suite": suite, "scenario": name, "estimator": e, "injected": injected,
+                                   "health": out["health"], "finite": bool(np.all(np.isfinite(out["w"]))),
+                                   "speed_rmse": _rms(se[m]), "dir_rmse_deg": _rms(de[m])})
+        per["masthead"][-1]["tacks"] = 0 if truth.tacks is None else int(truth.tacks[r])
+    progress(f"{suite}/{name}: estimated ({time.perf_counter() - t0:.1f} s so far)")
+    rows = [_row(suite, name, e, runs, cfg) for e, runs in per.items() if runs]
+    traces = {e: per[e][0] for e in per if per[e]}
+    for tr in traces.values():
+        tr.pop("nis", None)
+    return rows, fault_rows, traces
 
 
 def _rms(x) -> float:

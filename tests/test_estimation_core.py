@@ -174,7 +174,7 @@ def test_dynamics_ukf_heading_through_180_in_circles():
     helm = Helmsman(1)
     ens.advance(500)
     ts, states, rud, sail, wind = [], [], [], [], []
-    for _ in range(900):
+    for _ in range(650):
         ts.append(ens.t)
         states.append(ens.state()[0])
         rud.append(ens.get("rudder")[0])

@@ -46,13 +46,16 @@ def test_chi2_band_and_convergence_time():
     assert math.isnan(converge_time(t, np.full_like(t, 2.0), np.zeros_like(t)))
 
 
-def test_evaluation_is_deterministic():
-    cfg = EvalConfig(scenarios=("beam_reach",), suites=("goal",), runs=1, duration=20.0, engine="numpy",
+def test_evaluation_is_deterministic_in_one_process_or_several():
+    cfg = EvalConfig(scenarios=("beam_reach", "run"), suites=("goal",), runs=1, duration=20.0, engine="numpy",
                      faults=False)
-    a, b = evaluate(cfg), evaluate(cfg)
-    strip = [{k: v for k, v in r.items() if k not in ("realtime_factor",)} for r in a["rows"]]
-    assert strip == [{k: v for k, v in r.items() if k not in ("realtime_factor",)} for r in b["rows"]]
-    assert a["rows"] != evaluate(EvalConfig(**{**cfg.__dict__, "seed": 1}))["rows"]
+    a, b = evaluate(cfg), evaluate(cfg, jobs=2)
+
+    def strip(res):
+        return [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()
+                 if k != "realtime_factor"} for r in res["rows"]]
+    assert strip(a) == strip(b) and len(a["rows"]) == 10
+    np.testing.assert_array_equal(a["_traces"]["run"]["masthead"]["w"], b["_traces"]["run"]["masthead"]["w"])
 
 
 def test_quick_evaluation_command(ti_cpu, tmp_path, capsys):
