@@ -18,7 +18,7 @@ Every step, for a boat in MODE_TARGET:
      tack (s -> -s) once the target lies on the other tack's layline, ``-s r >= A - hysteresis``,
      and never sooner than ``min_tack_interval`` after the last tack or gybe;
    - |r| > D (dead downwind sailing is slower than gybing downwind): heading theta + s D,
-     gybing on the same rule mirrored;
+     gybing on the mirrored layline, ``(-s r) mod 2 pi <= D + hysteresis``;
    - otherwise steer the course over ground at the target: the bow points off the bearing
      by the leeway (heading minus course), at most ``max_leeway_correction``, and never
      closer to the wind than A; s follows the side the wind is on.
@@ -27,9 +27,10 @@ Every step, for a boat in MODE_TARGET:
    makes no yaw moment; without it a heading is held only with a large standing error) plus
    PD on the heading error: ``gamma = wrap(course - alpha) - k_p wrap(h - alpha) + k_d alpha_dot``
    (positive gamma turns the boat clockwise; the feed-forward only above 0.3 m/s), clamped.
-5. Sail: the polar's sail table, |delta|(wind speed, |true wind angle of the heading|), read
-   with the estimated true wind (the wind triangle of step 1, i.e. from the apparent wind),
-   set to leeward (delta = -sign(twa) |delta|), and eased by ``heel_ease`` per radian of heel
+5. Sail: while beating or running, the sail that gave the polar's best upwind or downwind
+   VMG; otherwise the polar's sail table, |delta|(wind speed, |true wind angle of the heading|);
+   both read with the estimated true wind (the wind triangle of step 1, i.e. from the apparent
+   wind), set to leeward (delta = -sign(twa) |delta|), and eased by ``heel_ease`` per radian of heel
    beyond ``heel_limit`` (the table itself only holds sail angles whose steady heel is within
    the limit).
 
@@ -108,20 +109,27 @@ class PolarAngles:
     beat_angle : (5,) true wind angle, rad, of best upwind VMG
     run_angle : (5,) true wind angle, rad, of best downwind VMG (pi: run straight)
     sail : (5, 37) sail angle |delta|, rad, giving the most speed at true wind angles 0..180 deg
+    beat_sail, run_sail : (5,) |delta|, rad, giving those best VMGs (used while beating or running)
     """
 
     beat_angle: tuple
     run_angle: tuple
     sail: tuple = ()
+    beat_sail: tuple = ()
+    run_sail: tuple = ()
 
     def as_row(self) -> np.ndarray:
         sail = np.asarray(self.sail, dtype=np.float64)
         if sail.size == 0:
             sail = np.full((len(POLAR_WIND_SPEEDS), N_TABLE_TWA), math.radians(40.0))
-        return np.concatenate([np.asarray(self.beat_angle, float), np.asarray(self.run_angle, float), sail.ravel()])
+        beat_sail = np.asarray(self.beat_sail, float) if len(self.beat_sail) else sail[:, 0] * 0 + math.radians(30)
+        run_sail = np.asarray(self.run_sail, float) if len(self.run_sail) else sail[:, 0] * 0 + math.radians(80)
+        return np.concatenate([np.asarray(self.beat_angle, float), np.asarray(self.run_angle, float),
+                               beat_sail, run_sail, sail.ravel()])
 
 
-TABLE_WIDTH = 2 * len(POLAR_WIND_SPEEDS) + len(POLAR_WIND_SPEEDS) * N_TABLE_TWA
+SAIL_COLUMN = 4 * len(POLAR_WIND_SPEEDS)
+TABLE_WIDTH = SAIL_COLUMN + len(POLAR_WIND_SPEEDS) * N_TABLE_TWA
 
 
 DEFAULT_ANGLES = PolarAngles(beat_angle=(math.radians(55.0),) * 5, run_angle=(math.radians(150.0),) * 5)
@@ -209,7 +217,11 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     side = np.where(target & entering, heading_side, side)
     angle = np.where(new_zone == ZONE_BEAT, beat, run)
     may_turn = (t - q["last_tack_time"]) >= s[SETTING_INDEX["min_tack_interval"]]
-    turn = target & (new_zone != ZONE_DIRECT) & may_turn & (-side * r >= angle - hyst) & ~entering
+    # the target's angle from the wind on the other side: it grows toward A while beating and
+    # shrinks toward D while running; tack or gybe on reaching that layline
+    on_layline = np.where(new_zone == ZONE_BEAT, -side * r >= angle - hyst,
+                          np.mod(-side * r, 2.0 * math.pi) <= angle + hyst)
+    turn = target & (new_zone != ZONE_DIRECT) & may_turn & on_layline & ~entering
     side = np.where(turn, -side, side)
     q["tacks"] = q["tacks"] + (turn & (new_zone == ZONE_BEAT))
     q["gybes"] = q["gybes"] + (turn & (new_zone == ZONE_RUN))
@@ -238,7 +250,7 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     u = np.clip(np.abs(twa_heading) / math.radians(TABLE_TWA_STEP_DEG), 0.0, n_twa - 1.0)
     j = np.minimum(np.floor(u).astype(int), n_twa - 2)
     g = u - j
-    base = 2 * n
+    base = SAIL_COLUMN
 
     def cell(si, ji):
         return table[rows, base + si * n_twa + ji]
@@ -246,6 +258,9 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     lo = cell(idx, j) + g * (cell(idx, j + 1) - cell(idx, j))
     hi = cell(idx + 1, j) + g * (cell(idx + 1, j + 1) - cell(idx + 1, j))
     magnitude = lo + frac * (hi - lo)
+    beat_sail = table[rows, 2 * n + idx] + frac * (table[rows, 2 * n + idx + 1] - table[rows, 2 * n + idx])
+    run_sail = table[rows, 3 * n + idx] + frac * (table[rows, 3 * n + idx + 1] - table[rows, 3 * n + idx])
+    magnitude = np.where(new_zone == ZONE_BEAT, beat_sail, np.where(new_zone == ZONE_RUN, run_sail, magnitude))
     magnitude = magnitude + s[SETTING_INDEX["heel_ease"]] * np.maximum(np.abs(beta) - s[SETTING_INDEX["heel_limit"]],
                                                                         0.0)
     magnitude = np.minimum(magnitude, ens.setup.limits.sail_max)

@@ -48,6 +48,10 @@ class Polar:
     vmg_up: np.ndarray
     vmg_down: np.ndarray
     status_ok: np.ndarray
+    vmg_up_sail: np.ndarray = None
+    """(D, S, A) |delta| of the best upwind VMG at each point, rad."""
+    vmg_down_sail: np.ndarray = None
+    """(D, S, A) |delta| of the best downwind VMG at each point, rad."""
     sail_table: np.ndarray = None
     """(D, S, A) |delta| of most speed among the sail angles whose heel at the end of the run is
     within the autopilot's heel limit (all sail angles if none is)."""
@@ -72,8 +76,15 @@ class Polar:
                               for s in range(len(self.wind_speeds))])
         sail = np.stack([np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, per_speed[:, a]) for a in range(len(grid))],
                         axis=1)
-        return PolarAngles(beat_angle=tuple(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, up)),
-                           run_angle=tuple(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, down)),
+        ju = np.argmax(self.vmg_up[d], axis=1)
+        jd = np.argmax(self.vmg_down[d], axis=1)
+        rows = np.arange(len(self.wind_speeds))
+        beat_sail = self.vmg_up_sail[d][rows, ju]
+        run_sail = self.vmg_down_sail[d][rows, jd]
+        return PolarAngles(beat_angle=tuple(np.abs(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, up))),
+                           run_angle=tuple(np.abs(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, down))),
+                           beat_sail=tuple(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, beat_sail)),
+                           run_sail=tuple(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, run_sail)),
                            sail=tuple(map(tuple, sail)))
 
 
@@ -126,7 +137,9 @@ def compute_polar(designs: Sequence[BoatParams], make_engine, wind_speeds=POLAR_
     heel_ok = (np.abs(ens.get("beta")) <= limit).reshape(D, S, A, K)
     capped = np.where(heel_ok, speed, -1.0)
     kcapped = np.where(heel_ok.any(axis=3), np.argmax(capped, axis=3), kbest)
-    return Polar(sail_table=sails[kcapped],designs=designs, wind_speeds=speeds, twa=twa, sails=sails,
+    return Polar(sail_table=sails[kcapped], vmg_up_sail=sails[np.argmax(upwind, axis=3)],
+                 vmg_down_sail=sails[np.argmax(np.where(np.isfinite(upwind), -upwind, -np.inf), axis=3)],
+                 designs=designs, wind_speeds=speeds, twa=twa, sails=sails,
                  speed=np.take_along_axis(speed, kbest[..., None], 3)[..., 0],
                  best_sail=sails[kbest],
                  vmg_up=upwind.max(axis=3),
@@ -145,7 +158,7 @@ def _cache_dir() -> Path:
 def _cache_key(design: BoatParams, settings: AutopilotSettings, dt: float) -> str:
     payload = json.dumps({"boat": design.as_dict(), "k_p": settings.k_p, "k_d": settings.k_d, "dt": dt,
                           "grid": [POLAR_WIND_SPEEDS, TWA_DEG, AUTOPILOT_POLAR_GRID], "heel_limit": settings.heel_limit,
-                          "version": 4}, sort_keys=True)
+                          "version": 6}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:24]
 
 
@@ -172,7 +185,8 @@ def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: Autop
             try:
                 data = json.loads(path.read_text())
                 _memory[k] = PolarAngles(tuple(data["beat_angle"]), tuple(data["run_angle"]),
-                                         tuple(map(tuple, data["sail"])))
+                                         tuple(map(tuple, data["sail"])), tuple(data["beat_sail"]),
+                                         tuple(data["run_sail"]))
                 continue
             except (OSError, ValueError, KeyError):
                 pass
@@ -189,7 +203,9 @@ def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: Autop
                     tmp = _cache_dir() / f".{k}.{os.getpid()}.tmp"
                     tmp.write_text(json.dumps({"beat_angle": list(_memory[k].beat_angle),
                                                "run_angle": list(_memory[k].run_angle),
-                                               "sail": [list(r) for r in _memory[k].sail], "boat": d.as_dict()}))
+                                               "sail": [list(r) for r in _memory[k].sail],
+                                               "beat_sail": list(_memory[k].beat_sail),
+                                               "run_sail": list(_memory[k].run_sail), "boat": d.as_dict()}))
                     os.replace(tmp, _cache_dir() / f"{k}.json")
                 except OSError:
                     pass  # a read-only home only costs recomputation

@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from . import runtime
-from .autopilot import N_TABLE_TWA, POLAR_WIND_SPEEDS, SETTING_INDEX, TABLE_TWA_STEP_DEG, AutopilotSettings
+from .autopilot import N_TABLE_TWA, POLAR_WIND_SPEEDS, SAIL_COLUMN, SETTING_INDEX, TABLE_TWA_STEP_DEG, AutopilotSettings
 from .engine import FLOAT_QUANTITIES, INT_QUANTITIES, Ensemble, EnsembleSetup, start_state
 from .physics import BOAT_COLUMNS, STATE_NAMES
 
@@ -154,6 +154,7 @@ def _build_kernels():
     WSTEP = POLAR_WIND_SPEEDS[1] - POLAR_WIND_SPEEDS[0]
     S = SETTING_INDEX
     NA = N_TABLE_TWA
+    SAIL_COL = SAIL_COLUMN
     TWA_STEP = math.radians(TABLE_TWA_STEP_DEG)
 
     @ti.func
@@ -177,7 +178,7 @@ def _build_kernels():
         v = ti.min(ti.max(twa_abs / TWA_STEP, 0.0), NA - 1.0)
         k = ti.min(ti.cast(ti.floor(v), ti.i32), NA - 2)
         g = v - k
-        c0 = 2 * NW + j * NA + k
+        c0 = SAIL_COL + j * NA + k
         c1 = c0 + NA
         lo = table[d, c0] + g * (table[d, c0 + 1] - table[d, c0])
         hi = table[d, c1] + g * (table[d, c1 + 1] - table[d, c1])
@@ -252,8 +253,14 @@ def _build_kernels():
                             if entering:
                                 side = 1 if wrap(s[4] - wind_from) >= 0.0 else -1
                             angle = beat if new_zone == 1 else run
+                            other = -side * r
+                            on_layline = other >= angle - hyst
+                            if new_zone == 2:
+                                if other < 0.0:
+                                    other += 2.0 * PI
+                                on_layline = other <= angle + hyst
                             if (new_zone != 0 and not entering and t - last_turn >= settings[S["min_tack_interval"]]
-                                    and -side * r >= angle - hyst):
+                                    and on_layline):
                                 side = -side
                                 last_turn = t
                                 if new_zone == 1:
@@ -276,6 +283,10 @@ def _build_kernels():
                             zn = new_zone
                             twa_h = wrap(s[4] - wind_from)
                             mag = table_sail(d, polar, tws, ti.abs(twa_h))
+                            if new_zone == 1:
+                                mag = polar_angle(d, polar, 2 * NW, tws)
+                            elif new_zone == 2:
+                                mag = polar_angle(d, polar, 3 * NW, tws)
                             mag += settings[S["heel_ease"]] * ti.max(ti.abs(s[6]) - settings[S["heel_limit"]], 0.0)
                             mag = ti.min(mag, limits[1])
                             dlt_cmd = -mag if twa_h >= 0.0 else mag
