@@ -201,6 +201,17 @@ def test_sail_drag_follows_the_true_wind():
     assert np.all(fx * wx + fy * wy >= 0.0)
 
 
+@pytest.mark.filterwarnings("ignore:overflow:RuntimeWarning", "ignore:invalid value:RuntimeWarning")
+@pytest.mark.xfail(strict=True, reason="reported to the lead: F_DS computes (magnitude / |v_W|) * v_W, which "
+                                        "overflows for |v_W| ~ 1e-308 (inf, and 0 * inf = NaN); "
+                                        "magnitude * (v_W / |v_W|) "
+                                        "does not")
+def test_sail_drag_is_finite_for_a_tiny_true_wind():
+    s = np.array([[0, 0, 0, 0, 0, 0, 0, 1.0]])  # rolling at 1 rad/s: the sail meets air even without wind
+    d = derivative(s, np.zeros(1), np.zeros(1), np.array([2.2250738585072014e-308]), np.zeros(1), _one())
+    assert np.all(np.isfinite(d)), d
+
+
 def test_lift_is_perpendicular_to_the_sail_and_peaks_near_2_6():
     rng = np.random.default_rng(6)
     b, s, g, d, wx, wy = _random_scenarios(rng, 100)
@@ -253,7 +264,9 @@ states = st.tuples(
     st.floats(-10, 10), st.floats(-3, 3), st.floats(-1.55, 1.55), st.floats(-5, 5))
 rudders = st.floats(-math.pi / 4, math.pi / 4)
 sails = st.floats(-math.pi / 2, math.pi / 2)
-winds = st.tuples(st.floats(0, 30), st.floats(-math.pi, math.pi))
+# validated wind parameters give speeds >= softplus(4 - 3/sqrt(8) * 16) = 2.3e-6 m/s; still air (0) is the
+# test-only limit. Tinier speeds are the subject of test_sail_drag_is_finite_for_a_tiny_true_wind.
+winds = st.tuples(st.one_of(st.just(0.0), st.floats(1e-6, 30)), st.floats(-math.pi, math.pi))
 
 
 # physics.wave_drag_factor computes 1/x^2 for subnormal speeds (Hypothesis finds 5e-300 m/s): the result
