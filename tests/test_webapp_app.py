@@ -82,6 +82,18 @@ def wait_for(predicate, timeout=10.0, interval=0.1):
     return predicate()
 
 
+def open_session(ws):
+    """(session id, the boat's first frame): the server sends the frame, then the hello."""
+    first = None
+    while True:
+        m = json.loads(ws.recv(timeout=15))
+        if m["type"] == "frame" and first is None:
+            first = m
+        if m["type"] == "hello":
+            assert first is not None, "the hello came before the boat's first frame"
+            return m["session"], first
+
+
 # ------------------------------------------------------------------ HTTP and WebSocket
 
 
@@ -113,9 +125,8 @@ def test_websocket_session_sails_and_a_bad_setup_is_not_half_applied(server):
 
     ws_url = server.replace("http://", "ws://") + "/ws"
     with connect(ws_url, open_timeout=10) as ws:
-        hello = json.loads(ws.recv(timeout=10))
-        sid = hello["session"]
-        assert hello["type"] == "hello" and health(server)["sessions"] >= 1
+        sid, first = open_session(ws)
+        assert health(server)["sessions"] >= 1
 
         def frame(pred=lambda m: True, timeout=15):
             deadline = time.monotonic() + timeout
@@ -125,7 +136,6 @@ def test_websocket_session_sails_and_a_bad_setup_is_not_half_applied(server):
                     return m
             raise AssertionError("no such frame")
 
-        first = frame()
         assert first["readouts"]["t_s"] == 0.0 and first["readouts"]["heading_deg"] == pytest.approx(270.0)
         r = httpx.post(f"{server}/api/sessions/{sid}/setup", json={"length": 6.0, "target_x": 0, "target_y": -300})
         assert r.status_code == 200
@@ -191,7 +201,7 @@ def page(browser, server):
     errors = []
     p.on("pageerror", lambda e: errors.append(str(e)))
     p.goto(server + "/")
-    p.wait_for_function("document.body.dataset.session && document.querySelector('#top-view svg')", timeout=20000)
+    p.wait_for_function("document.body.dataset.ready && document.querySelector('#top-view svg')", timeout=20000)
     yield p
     ctx.close()
     assert not errors, errors
@@ -298,7 +308,9 @@ def test_keyboard_steers_and_a_click_sets_the_target(page):
     page.select_option("#speed", "5")
     page.click("#run")
     page.wait_for_function("Number(document.body.dataset.t) > 3", timeout=8000)
-    assert float(page.inner_text("#ro-rudder").split()[0]) == pytest.approx(10.0, abs=0.5)
+    # the actual rudder slews to the command at 1 rad/s: 10 degrees within 0.2 s
+    page.wait_for_function("Math.abs(parseFloat(document.getElementById('ro-rudder').textContent) - 10) < 0.5",
+                           timeout=8000)
     box = page.locator("#top-view svg").bounding_box()
     page.mouse.click(box["x"] + box["width"] * 0.75, box["y"] + box["height"] * 0.5)
     page.wait_for_function("document.getElementById('target_x').value !== '0'", timeout=5000)
@@ -315,7 +327,7 @@ def test_two_tabs_sail_their_own_boats_and_closing_one_frees_it(browser, server,
     other_ctx = browser.new_context()
     other = other_ctx.new_page()
     other.goto(server + "/")
-    other.wait_for_function("document.body.dataset.session", timeout=20000)
+    other.wait_for_function("document.body.dataset.ready", timeout=20000)
     assert other.evaluate("document.body.dataset.session") != page.evaluate("document.body.dataset.session")
     other_sid = other.evaluate("document.body.dataset.session")
     assert httpx.get(f"{server}/api/sessions/{other_sid}").json()["t"] == 0.0
@@ -375,8 +387,7 @@ def test_compute_polar_in_a_child_process_while_the_boat_keeps_sailing(server):
     from websockets.sync.client import connect
 
     with connect(server.replace("http://", "ws://") + "/ws", open_timeout=10) as ws:
-        sid = json.loads(ws.recv(timeout=10))["session"]
-        first = json.loads(ws.recv(timeout=10))
+        sid, first = open_session(ws)
         if not first["autopilot_available"]:
             pytest.skip("the engine has no autopilot yet")
         far = {"length": 6.5, "width_ratio": 0.33, "target_x": 0, "target_y": -950}  # still sailing at the end

@@ -25,6 +25,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import logging
 import math
 import time
 import uuid
@@ -54,8 +55,11 @@ from .validate import (
 )
 
 STATIC = Path(__file__).resolve().parent / "static"
+log = logging.getLogger("taichi_sail.webapp")
 FRAME_INTERVAL = 0.05
 """Wall seconds between frames while running (20 frames per second)."""
+TRACK_DRAWN_MAX = 600
+"""Most track points drawn in a frame's top view (keeps a frame near 25 kB)."""
 MAX_STEPS_PER_FRAME = 5000
 """Cap on RK4 steps per frame, so a slow machine lags real time instead of stalling."""
 
@@ -96,7 +100,10 @@ class Session:
             "wind_dir_deg": math.degrees(math.atan2(snap["wind_y"], snap["wind_x"])) % 360.0,
             "x_m": snap["x"], "y_m": snap["y"],
         }
-        top = views.top_view(setup.boat, snap, target=target, track=snap["track"],
+        track = snap["track"]
+        if len(track) > TRACK_DRAWN_MAX:  # draw a thinned copy; the session keeps every point
+            track = track[:: len(track) // TRACK_DRAWN_MAX + 1] + [track[-1]]
+        top = views.top_view(setup.boat, snap, target=target, track=track,
                              wind=(snap["wind_x"], snap["wind_y"]), arrival_radius=setup.arrival_radius,
                              width=640, height=480, label=f"t = {snap['t']:.1f} s, {snap['status']}")
         front = views.front_view(setup.boat, roll=snap["beta"], fixed_frame=True, heel_room=math.pi / 6,
@@ -119,15 +126,20 @@ class Session:
             if not self.running:
                 owed = 0.0
                 continue
-            async with self.lock:
-                dt = self.boat.ens.dt
-                owed += elapsed * self.speed / dt
-                n = min(int(owed), MAX_STEPS_PER_FRAME)
-                owed = min(owed - n, MAX_STEPS_PER_FRAME)
-                self.last_snapshot = await self.sim.run(self.boat.step, n)
-                if self.last_snapshot["status"] != "running":
-                    self.running = False
-            await self.send_frame()
+            try:
+                async with self.lock:
+                    dt = self.boat.ens.dt
+                    owed += elapsed * self.speed / dt
+                    n = min(int(owed), MAX_STEPS_PER_FRAME)
+                    owed = min(owed - n, MAX_STEPS_PER_FRAME)
+                    self.last_snapshot = await self.sim.run(self.boat.step, n)
+                    if self.last_snapshot["status"] != "running":
+                        self.running = False
+                await self.send_frame()
+            except Exception as exc:  # keep the tab alive and say what happened
+                log.exception("session %s: simulation step failed", self.id)
+                self.running = False
+                await self.error({"request": f"the simulation stopped: {exc}"})
 
     async def handle(self, msg: dict) -> None:
         kind = msg.get("type")
@@ -337,10 +349,11 @@ def create_app(arch: str = "cpu", precision: str = "f64", sim: SimThread | None 
     async def ws_endpoint(ws: WebSocket):
         await ws.accept()
         s = Session(sim, ws)
-        sessions[s.id] = s
         try:
-            await ws.send_text(json.dumps({"type": "hello", "session": s.id, "default_target": DEFAULT_TARGET}))
+            # the boat exists before the page learns its session id (its first frame may come first)
             await s.configure(parse_setup({}))
+            sessions[s.id] = s
+            await ws.send_text(json.dumps({"type": "hello", "session": s.id, "default_target": DEFAULT_TARGET}))
             s.task = asyncio.create_task(s.loop())
             while True:
                 text = await ws.receive_text()
@@ -351,7 +364,11 @@ def create_app(arch: str = "cpu", precision: str = "f64", sim: SimThread | None 
                 except ValueError:
                     await s.error({"request": "messages must be JSON objects"})
                     continue
-                await s.handle(msg)
+                try:
+                    await s.handle(msg)
+                except Exception as exc:
+                    log.exception("session %s: message %r failed", s.id, msg.get("type"))
+                    await s.error({"request": f"{msg.get('type')!r} failed: {exc}"})
         except WebSocketDisconnect:
             pass
         finally:

@@ -2,7 +2,7 @@
 // Drawings are made by the server (taichi_sail/views.py); this script only places them.
 "use strict";
 
-const state = { session: null, ws: null, running: false, status: "running", viewsSeq: 0, validateSeq: 0,
+const state = { session: null, ws: null, running: false, status: "running", viewsSeq: 0, validateSeq: 0, editSeq: 0,
   boatFields: [], windFields: [] };
 const $ = (id) => document.getElementById(id);
 
@@ -78,6 +78,7 @@ async function postJSON(url, body) {
 let viewsTimer = null;
 let validateTimer = null;
 function onFieldChange(name) {
+  state.editSeq += 1;
   if (state.boatFields.some((f) => f.name === name)) {
     clearTimeout(viewsTimer);
     viewsTimer = setTimeout(redrawViews, 60);
@@ -107,8 +108,10 @@ async function validateAll() {
 
 async function applySetup() {
   if (!state.session) return false;
+  const edit = state.editSeq;
   const { status, data } = await postJSON(`/api/sessions/${state.session}/setup`, setupValues());
-  showErrors(data.errors || {}, setupNames());
+  // a field edited meanwhile has its own, newer check: leave its message alone
+  if (edit === state.editSeq) showErrors(data.errors || {}, setupNames());
   if (status !== 200) return false;
   send({ type: "controls", rudder: deg2rad($("rudder").value), sail: deg2rad($("sail").value) });
   send({ type: "mode", mode: document.querySelector("input[name=mode]:checked").value });
@@ -163,7 +166,7 @@ function connect() {
       state.session = m.session;
       document.body.dataset.session = m.session;
       $("conn").textContent = `connected, session ${m.session}`;
-      applySetup();
+      applySetup().then(() => { document.body.dataset.ready = "1"; });
     } else if (m.type === "frame") {
       onFrame(m);
     } else if (m.type === "error") {
