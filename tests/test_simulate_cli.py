@@ -136,6 +136,11 @@ def test_bad_parameter_in_a_real_process_and_absent_arch():
         pytest.skip("this machine has a Vulkan device")
     assert proc.returncode == 2 and "vulkan" in proc.stderr and "Traceback" not in proc.stderr
     assert proc.stdout == ""
+    # the fall-back to the CPU happens only when asked for, and says so on stderr
+    proc = simulate("--arch", "vulkan", "--fallback-to-cpu", "--duration", "0.1", "--every", "5")
+    assert proc.returncode == 0, proc.stderr
+    assert "falling back to cpu" in proc.stderr or "using cpu" in proc.stderr
+    assert parse(proc.stdout).shape == (2, 13)
 
 
 @pytest.mark.f32
