@@ -298,7 +298,8 @@ class Protocol:
             result = handler(self, peer, p, lat_lon, now) or "accepted"
         except Refused as exc:
             self.ack(peer, command, exc.result, msg)
-            self.statustext(SEVERITY_WARNING, str(exc), now=now)
+            if not getattr(exc, "quiet", False):
+                self.statustext(SEVERITY_WARNING, str(exc), now=now)
             return
         except ParameterError as exc:
             self.ack(peer, command, "denied", msg)
@@ -786,7 +787,11 @@ def _cmd_get_interval(proto, peer, p, latlon, now):
 
 
 def _cmd_request_message(proto, peer, p, latlon, now):
-    name = _message_name(p[0])
+    try:
+        name = _message_name(p[0])
+    except Refused as exc:  # ground stations probe for many optional messages: DENIED, without a STATUSTEXT each
+        exc.quiet = True
+        raise
     return "accepted", lambda: proto.send_named(peer, name)
 
 
