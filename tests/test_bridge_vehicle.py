@@ -175,3 +175,15 @@ def test_wind_source_estimate(ti_cpu):
     proto = Protocol(v)
     w = decode(proto, proto.build("WIND"))
     assert w.direction == pytest.approx(frames.wind_from_deg(*est), abs=1e-3)
+
+
+def test_rtl_sails_home_then_holds(vehicle):
+    from bridge.vehicle import RTL
+
+    v = vehicle
+    v.arm(True)
+    v.set_mode(RTL)
+    assert v.active_target() == (0.0, 0.0)
+    v.step_to(0.5, now=0.0)  # the boat starts at home: arrived at once
+    assert v.mode == HOLD and ("Reached home" in [t for _, t in v.events])
+    assert int(v.ens.get("status")[0]) == 0  # RUNNING again, not frozen as ARRIVED
