@@ -201,6 +201,25 @@ def front_geometry(p: BoatParams, roll: float = 0.0) -> dict[str, Shape]:
     }
 
 
+def side_dimensions(p: BoatParams) -> dict[str, Shape]:
+    """Dimension lines of the side view, m: the hull length under the boat and the mast top's
+    height above the waterline beside the bow."""
+    L, top = p.length, mast_top_height(p)
+    low = -(p.hull_depth + p.keel_depth + ballast_radius(p)) - 0.06 * L
+    x = L / 2 + 0.05 * L
+    return {
+        "dim_length": Shape("dimension", [(-L / 2, low), (L / 2, low)], style={"label": f"L = {L:.2f} m"}),
+        "dim_height": Shape("dimension", [(x, 0.0), (x, top)], style={"label": f"mast top {top:.2f} m"}),
+    }
+
+
+def front_dimensions(p: BoatParams) -> dict[str, Shape]:
+    """Dimension line of the front view, m: the beam W under the boat."""
+    low = -(p.hull_depth + p.keel_depth + ballast_radius(p)) - 0.1 * p.width
+    return {"dim_width": Shape("dimension", [(-p.width / 2, low), (p.width / 2, low)],
+                               style={"label": f"W = {p.width:.2f} m"})}
+
+
 def start_top_state() -> dict[str, float]:
     """The seed's start (section 3.1) as a top-view state: x, y, alpha, beta, rudder, sail."""
     return {"x": 0.0, "y": 0.0, "alpha": START_YAW, "beta": 0.0, "rudder": START_RUDDER, "sail": START_SAIL}
@@ -358,6 +377,18 @@ class Canvas:
             (u0, v0), (u1, v1) = self.px(*s.points[0]), self.px(*s.points[1])
             self.add(f'<line {ident} x1="{_fmt(u0)}" y1="{_fmt(v0)}" x2="{_fmt(u1)}" y2="{_fmt(v1)}" '
                      f'stroke="{stroke}" stroke-width="{_fmt(width_px)}" stroke-linecap="round"{dash}{opacity}/>')
+        elif s.kind == "dimension":
+            (u0, v0), (u1, v1) = self.px(*s.points[0]), self.px(*s.points[1])
+            n = math.hypot(u1 - u0, v1 - v0) or 1.0
+            tx, ty = -(v1 - v0) / n * 4, (u1 - u0) / n * 4  # tick half-length, perpendicular
+            horizontal = abs(v1 - v0) < abs(u1 - u0)
+            lu, lv = ((u0 + u1) / 2, max(v0, v1) + 13) if horizontal else (u0 + 5, (v0 + v1) / 2)
+            self.add(f'<g {ident} stroke="#555" stroke-width="1"><line x1="{_fmt(u0)}" y1="{_fmt(v0)}" '
+                     f'x2="{_fmt(u1)}" y2="{_fmt(v1)}"/>'
+                     f'<line x1="{_fmt(u0 - tx)}" y1="{_fmt(v0 - ty)}" x2="{_fmt(u0 + tx)}" y2="{_fmt(v0 + ty)}"/>'
+                     f'<line x1="{_fmt(u1 - tx)}" y1="{_fmt(v1 - ty)}" x2="{_fmt(u1 + tx)}" y2="{_fmt(v1 + ty)}"/>'
+                     f'<text x="{_fmt(lu)}" y="{_fmt(lv)}" font-size="11" stroke="none" fill="#333" '
+                     f'text-anchor="{"middle" if horizontal else "start"}">{html.escape(st["label"])}</text></g>')
         elif s.kind == "circle":
             u, v = self.px(*s.points[0])
             self.add(f'<circle {ident} data-r="{_mfmt(s.r)}" cx="{_fmt(u)}" cy="{_fmt(v)}" '
@@ -406,7 +437,11 @@ def _corner_boats() -> list[BoatParams]:
 def envelope(view: str) -> tuple[float, float, float, float]:
     """Bounds (m) covering the side or front view of every boat in the seed's ranges (its 128 corners;
     every dimension is monotone in each parameter), so a fixed frame shows all boats at one scale."""
-    geo = side_geometry if view == "side" else front_geometry
+    def geo(b):
+        if view == "side":
+            return {**side_geometry(b), **side_dimensions(b)}
+        return {**front_geometry(b), **front_dimensions(b)}
+
     boxes = [_bounds(geo(b).values()) for b in _corner_boats()]
     return (min(b[0] for b in boxes), max(b[1] for b in boxes), min(b[2] for b in boxes), max(b[3] for b in boxes))
 
@@ -428,15 +463,18 @@ def side_view(p: BoatParams, width: int = 640, height: int = 440, fixed_frame: b
     """Side view SVG (seed section 4.1), to scale. ``fixed_frame`` uses one scale for every boat
     in the seed's ranges (the browser app, so a longer boat is drawn longer)."""
     shapes = side_geometry(p)
-    bounds = envelope("side") if fixed_frame else _bounds(shapes.values())
+    dims = side_dimensions(p)
+    bounds = envelope("side") if fixed_frame else _bounds([*shapes.values(), *dims.values()])
     c = Canvas.fit(width, height, bounds, margin=22, bottom_extra=34, title="side view", valign="bottom")
     order = ("sail", "boom", "mast", "rudder_stock", "hull", "keel", "ballast", "rudder")
     for name in order:
         c.shape(name, shapes[name])
     _water(c, c.x0, c.x0 + width / c.scale, c.y0)
     _waterline(c)
-    c.scale_bar(12, height - 12)
-    caption = (f"L {p.length:.2f} m  H {p.height:.2f}  D_H {p.hull_depth:.3f}  H_S {p.sail_height:.2f}  "
+    for name, d in dims.items():
+        c.shape(name, d)
+    c.scale_bar(12, 48)  # top left: the sail peaks over the mast, forward of midships
+    caption = (f"H {p.height:.2f}  D_H {p.hull_depth:.3f}  H_S {p.sail_height:.2f}  "
                f"H_B {p.boom_height:.2f}  L_K=D_K {p.keel_length:.2f}  D_R {p.rudder_depth:.2f}  "
                f"chord {rudder_chord(p):.2f} m")
     c.text(width - 8, height - 10, caption, size=10.5, anchor="end", ident="caption")
@@ -455,7 +493,7 @@ def front_view(p: BoatParams, roll: float = 0.0, width: int = 300, height: int =
     if fixed_frame:
         xmin, xmax, ymin, ymax = envelope("front")
     else:
-        xmin, xmax, ymin, ymax = _bounds(front_geometry(p, 0.0).values())
+        xmin, xmax, ymin, ymax = _bounds([*front_geometry(p, 0.0).values(), *front_dimensions(p).values()])
     half = max(abs(xmin), abs(xmax))
     room = max(abs(heel_room), abs(roll))
     if room > 0.0:
@@ -470,6 +508,9 @@ def front_view(p: BoatParams, roll: float = 0.0, width: int = 300, height: int =
         c.shape(name, shapes[name])
     _water(c, c.x0, c.x0 + width / c.scale, c.y0)
     _waterline(c)
+    if roll == 0.0:
+        for name, d in front_dimensions(p).items():
+            c.shape(name, d)
     c.scale_bar(10, height - 12, max_px=80)
     c.text(width - 6, height - 10, f"W {p.width:.2f}  w {keel_thickness(p):.3f}  r {ballast_radius(p):.3f} m",
            size=10.5, anchor="end", ident="caption")
