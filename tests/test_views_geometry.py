@@ -255,3 +255,16 @@ def test_fan_view_draws_one_track_per_boat():
     lines = [el for el in root.iter() if (el.get("data-part") or "").startswith("track_")]
     assert len(lines) == 6 and root.get("data-tracks") == "6"
     assert lines[0].get("stroke") == views.COLORS["target"] and lines[1].get("stroke") == views.COLORS["track"]
+
+
+def test_dimension_lines_measure_what_they_say():
+    boat = REF.replace(length=9.0)
+    root, scale, x0, y0 = parse(views.side_view(boat))
+    dim = element(root, "dim_length")
+    (a0, _), (a1, _) = line_metres(dim.find("s:line", NS), scale, x0, y0)
+    assert abs(a1 - a0) == pytest.approx(9.0, abs=0.02) and "L = 9.00 m" in "".join(dim.itertext())
+    (_, b0), (_, b1) = line_metres(element(root, "dim_height").find("s:line", NS), scale, x0, y0)
+    assert abs(b1 - b0) == pytest.approx(views.mast_top_height(boat), abs=0.02)
+    root, scale, x0, y0 = parse(views.front_view(boat))
+    (a0, _), (a1, _) = line_metres(element(root, "dim_width").find("s:line", NS), scale, x0, y0)
+    assert abs(a1 - a0) == pytest.approx(boat.width, abs=0.02)
