@@ -17,6 +17,7 @@ def png_size(path):
 
 
 def test_views_writes_svg_and_png(tmp_path, capsys):
+    pytest.importorskip("cairosvg", reason="PNG output needs CairoSVG (and Debian's libcairo2)")
     out = tmp_path / "views"
     assert main(["--length", "10", "--target", "50,-80", "--out", str(out)]) == 0
     for stem in ("side", "front", "top"):
