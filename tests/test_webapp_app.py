@@ -29,7 +29,7 @@ def server(tmp_path_factory):
     Its polar cache is a fresh folder, so no test depends on what an earlier run cached."""
     env = dict(os.environ, ENABLE_TAICHI_HEADER_PRINT="0", PYTHONUNBUFFERED="1",
                TAICHI_SAIL_CACHE=str(tmp_path_factory.mktemp("polar-cache")))
-    log = open(ARTIFACTS_LOG(), "w")
+    log = open(artifacts_log(), "w")
     proc = subprocess.Popen([sys.executable, "-m", "webapp", "--host", "127.0.0.1", "--port", "0"], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=log, text=True, env=env)
     try:
@@ -63,7 +63,7 @@ def server(tmp_path_factory):
         log.close()
 
 
-def ARTIFACTS_LOG() -> Path:
+def artifacts_log() -> Path:
     ARTIFACTS.mkdir(exist_ok=True)
     return ARTIFACTS / "webapp-server.log"
 
