@@ -14,13 +14,14 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[test]'
 	touch $(STAMP)
 
-# Debian's Chromium for the browser tests (Playwright drives it; it never downloads a browser).
+# Debian's Chromium for the browser tests (Playwright drives it; it never downloads a browser)
+# and libcairo2 for the PNG copies of the views (CairoSVG loads it).
 system-deps:
-	@if ! command -v chromium >/dev/null 2>&1; then \
-	  echo "installing Debian's chromium"; \
+	@if ! command -v chromium >/dev/null 2>&1 || ! ldconfig -p | grep -q libcairo.so.2; then \
+	  echo "installing Debian's chromium and libcairo2"; \
 	  export DEBIAN_FRONTEND=noninteractive; \
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
-	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq chromium < /dev/null; \
+	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq chromium libcairo2 < /dev/null; \
 	fi
 
 run: $(STAMP)

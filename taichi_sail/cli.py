@@ -29,11 +29,10 @@ def build_parser() -> argparse.ArgumentParser:
         mod.register(sub)
     for ep in sorted(metadata.entry_points(group="taichi_sail.commands"), key=lambda e: e.name):
         try:
-            register = ep.load()
+            ep.load()(sub)
         except (ImportError, AttributeError) as exc:
+            # one broken plug-in must not take the others down
             print(f"taichi-sail: warning: subcommand {ep.name!r} unavailable ({exc})", file=sys.stderr)
-            continue
-        register(sub)
     return parser
 
 

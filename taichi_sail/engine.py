@@ -259,6 +259,14 @@ class Ensemble:
         self.set("heading_setpoint", np.where(enabled, self._per_boat(heading), self.get("heading_setpoint")))
         self.set("mode", np.where(enabled, MODE_HEADING, np.where(mode == MODE_HEADING, MODE_MANUAL, mode)))
 
+    def set_autopilot_settings(self, settings: AutopilotSettings) -> None:
+        """Change the autopilot's tuning constants of a running ensemble (from the next step)."""
+        if not isinstance(settings, AutopilotSettings):
+            raise ParameterError("settings", settings, "an AutopilotSettings")
+        self.settings = settings
+        self.settings_array = settings.as_array()
+        self._upload_autopilot_tables()
+
     def set_polar_angles(self, angles) -> None:
         """The autopilot's polar data: one PolarAngles for every design, a list with one per
         ``setup.unique_designs``, or an (n_designs, TABLE_WIDTH) array."""

@@ -22,6 +22,9 @@ def atomic_text(path: str | os.PathLike, newline: str = ""):
     except OSError as exc:
         raise UsageError(f"--out: cannot write in {str(parent)!r} ({exc.strerror})") from None
     try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a result file is an ordinary file
         with os.fdopen(fd, "w", newline=newline) as fh:
             yield fh
         os.replace(tmp, path)

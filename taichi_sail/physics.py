@@ -156,8 +156,10 @@ def sail_drag(ws_x, ws_y, wind_x, wind_y, beta, boat: BoatArrays):
     uy, norm = _unit_y(ws_x, ws_y)
     magnitude = np.abs(RHO_AIR * norm**2 * boat.sail_area * uy * np.cos(beta))
     wind_norm = np.hypot(wind_x, wind_y)
-    scale = np.where(wind_norm > 0.0, magnitude / np.where(wind_norm > 0.0, wind_norm, 1.0), 0.0)
-    return scale * wind_x, scale * wind_y
+    safe = np.where(wind_norm > 0.0, wind_norm, 1.0)
+    # the unit vector first: magnitude / |v_W| overflows for a vanishing wind
+    return (np.where(wind_norm > 0.0, magnitude * (wind_x / safe), 0.0),
+            np.where(wind_norm > 0.0, magnitude * (wind_y / safe), 0.0))
 
 
 def upper_hull_drag(wh_x, wh_y, alpha, boat: BoatArrays):

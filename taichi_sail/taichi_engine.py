@@ -75,46 +75,62 @@ def _build_kernels():
         return ti.abs(u) * u
 
     @ti.func
+    def rotc(v, c, s):
+        """v R(phi) given c = cos(phi), s = sin(phi)."""
+        return vec2(v[0] * c - v[1] * s, v[0] * s + v[1] * c)
+
+    @ti.func
     def derivative(i, boat: ti.template(), s, rudder, sail, wind):
-        """d/dt of s = [x, y, vx, vy, alpha, alpha_dot, beta, beta_dot] (ti.Vector 8)."""
+        """d/dt of s = [x, y, vx, vy, alpha, alpha_dot, beta, beta_dot] (ti.Vector 8).
+
+        cos and sin of alpha, delta, gamma and beta are taken once per evaluation; every
+        rotation of section 5 is built from them (angle sums by the addition formulas)."""
         L = boat[i, C["length"]]
         v = vec2(s[2], s[3])
         alpha, alpha_dot, beta, beta_dot = s[4], s[5], s[6], s[7]
+        ca, sa = ti.cos(alpha), ti.sin(alpha)
+        cd, sd = ti.cos(sail), ti.sin(sail)
+        cg, sg = ti.cos(rudder), ti.sin(rudder)
+        cb, sb = ti.cos(beta), ti.sin(beta)
         # relative velocities
-        v_wh = rot(wind - v, -alpha)
-        v_ws = rot(vec2(v_wh[0], v_wh[1] - boat[i, C["sail_lever"]] * beta_dot), -sail)
-        v_rh = rot(-v, -alpha)
+        v_wh = rotc(wind - v, ca, -sa)
+        v_ws = rotc(vec2(v_wh[0], v_wh[1] - boat[i, C["sail_lever"]] * beta_dot), cd, -sd)
+        v_rh = rotc(-v, ca, -sa)
         v_rk_y = v_rh[1] + beta_dot * boat[i, C["keel_lever"]]
-        v_rr = rot(vec2(v_rh[0], v_rh[1] + beta_dot * boat[i, C["rudder_lever"]] + alpha_dot * L / 2.0), -rudder)
+        v_rr = rotc(vec2(v_rh[0], v_rh[1] + beta_dot * boat[i, C["rudder_lever"]] + alpha_dot * L / 2.0), cg, -sg)
         # sail lift and drag: both scale with |v_WS|^2 (v_WS/|v_WS|)_y cos(beta) = |v_WS| v_WS,y cos(beta)
         ws_norm = v_ws.norm()
-        side = ws_norm * v_ws[1] * ti.cos(beta) * boat[i, C["sail_area"]]
+        side = ws_norm * v_ws[1] * cb * boat[i, C["sail_area"]]
         lift = vec2(0.0, 0.0)
         if ws_norm > 0.0:
             mag = ti.abs(RHO_AIR / 2.0 * side * f1(ti.abs(ti.atan2(v_ws[1], v_ws[0]))))
-            th = sail + alpha + PI / 2.0 * ti.math.sign(v_ws[1])
-            lift = mag * vec2(ti.cos(th), ti.sin(th))
+            # direction [1 0] R(delta + alpha + pi/2 sgn(v_WS,y))
+            sgn = ti.math.sign(v_ws[1])
+            c_da = cd * ca - sd * sa
+            s_da = sd * ca + cd * sa
+            lift = mag * vec2(-sgn * s_da, sgn * c_da)
         sail_drag = vec2(0.0, 0.0)
         w_norm = wind.norm()
         if w_norm > 0.0:
-            sail_drag = ti.abs(RHO_AIR * side) / w_norm * wind
+            sail_drag = ti.abs(RHO_AIR * side) * (wind / w_norm)
         H = boat[i, C["height"]]
-        upper = rot(RHO_AIR / 2.0 * vec2(quad_drag(v_wh[0]) * boat[i, C["width"]] * H * 0.1,
-                                         quad_drag(v_wh[1]) * L * H), alpha)
+        upper = rotc(RHO_AIR / 2.0 * vec2(quad_drag(v_wh[0]) * boat[i, C["width"]] * H * 0.1,
+                                          quad_drag(v_wh[1]) * L * H), ca, sa)
         D_H = boat[i, C["hull_depth"]]
-        lower = rot(RHO_WATER / 2.0 * vec2(
+        lower = rotc(RHO_WATER / 2.0 * vec2(
             quad_drag(v_rh[0]) * boat[i, C["width"]] * D_H * 0.1 * (1.0 + f2(ti.abs(v_rh[0]) / L)),
-            quad_drag(v_rh[1]) * L * D_H * (1.0 + f2(ti.abs(v_rh[1]) / L))), alpha)
-        keel = rot(vec2(0.0, RHO_WATER * quad_drag(v_rk_y) * boat[i, C["keel_area"]]), alpha)
-        rudder_f = rot(vec2(0.0, RHO_WATER * quad_drag(v_rr[1]) * boat[i, C["rudder_area"]]), rudder + alpha)
+            quad_drag(v_rh[1]) * L * D_H * (1.0 + f2(ti.abs(v_rh[1]) / L))), ca, sa)
+        keel = rotc(vec2(0.0, RHO_WATER * quad_drag(v_rk_y) * boat[i, C["keel_area"]]), ca, sa)
+        rudder_f = rotc(vec2(0.0, RHO_WATER * quad_drag(v_rr[1]) * boat[i, C["rudder_area"]]),
+                        cg * ca - sg * sa, sg * ca + cg * sa)
         acc = (lift + sail_drag + upper + lower + keel + rudder_f) / boat[i, C["mass"]]
         # yaw: rudder at the stern (D6), damping opposes rotation (D7)
-        yaw_m = (-L / 2.0 * rot(rudder_f, -alpha)[1]
+        yaw_m = (-L / 2.0 * rotc(rudder_f, ca, -sa)[1]
                  - alpha_dot * ti.abs(alpha_dot) * boat[i, C["keel_area"]] * RHO_WATER / 4.0)
         heel = (boat[i, C["sail_lever"]] * (lift + sail_drag)
                 - boat[i, C["keel_lever"]] * keel - boat[i, C["rudder_lever"]] * rudder_f)
-        roll_m = (rot(heel, -alpha)[1] - boat[i, C["ballast_mass"]] * GRAVITY
-                  * (D_H + boat[i, C["keel_depth"]]) * ti.sin(beta))
+        roll_m = (rotc(heel, ca, -sa)[1] - boat[i, C["ballast_mass"]] * GRAVITY
+                  * (D_H + boat[i, C["keel_depth"]]) * sb)
         return ti.Vector([s[2], s[3], acc[0], acc[1], alpha_dot, yaw_m / boat[i, C["yaw_inertia"]],
                           beta_dot, roll_m / boat[i, C["roll_inertia"]]])
 

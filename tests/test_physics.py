@@ -202,10 +202,6 @@ def test_sail_drag_follows_the_true_wind():
 
 
 @pytest.mark.filterwarnings("ignore:overflow:RuntimeWarning", "ignore:invalid value:RuntimeWarning")
-@pytest.mark.xfail(strict=True, reason="reported to the lead: F_DS computes (magnitude / |v_W|) * v_W, which "
-                                        "overflows for |v_W| ~ 1e-308 (inf, and 0 * inf = NaN); "
-                                        "magnitude * (v_W / |v_W|) "
-                                        "does not")
 def test_sail_drag_is_finite_for_a_tiny_true_wind():
     s = np.array([[0, 0, 0, 0, 0, 0, 0, 1.0]])  # rolling at 1 rad/s: the sail meets air even without wind
     d = derivative(s, np.zeros(1), np.zeros(1), np.array([2.2250738585072014e-308]), np.zeros(1), _one())

@@ -1,0 +1,63 @@
+"""Issue 3 acceptance run: targets 300 m away in 8 directions, 256 boats each, wind 8/1/0.2.
+
+Usage: .venv/bin/python tools/acceptance_issue3.py [--boats 256] [--duration 3600]
+Prints, per direction: share arrived by 1800 s and by the end, median arrival, tacks, VMG toward
+the target, and the polar's best upwind VMG for comparison.
+"""
+
+import argparse
+import math
+import time
+
+import numpy as np
+
+from taichi_sail import runtime
+from taichi_sail.engine import EnsembleSetup
+from taichi_sail.params import BoatParams, WindParams
+from taichi_sail.polar import autopilot_angles, compute_polar
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--boats", type=int, default=256)
+    ap.add_argument("--duration", type=float, default=3600.0)
+    args = ap.parse_args()
+    runtime.init("cpu", "f64")
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    angles = autopilot_angles([BoatParams()], TaichiEnsemble)[0]
+    polar = compute_polar([BoatParams()], TaichiEnsemble, wind_speeds=(8.0,))
+    up_angle, up_vmg = polar.best_upwind()
+    print(f"polar (8 m/s): best upwind VMG {up_vmg[0]:.3f} m/s at {math.degrees(up_angle[0]):.0f} deg; "
+          f"autopilot beat angle at 8 m/s {math.degrees(angles.beat_angle[2]):.0f} deg")
+    n = 8 * args.boats
+    setup = EnsembleSetup.build(n, wind=WindParams(8, 1, 0.2), seed=1)
+    e = TaichiEnsemble(setup)
+    w = e.wind_at(0.0)
+    wind_from = float(np.arctan2(-w[:, 1], -w[:, 0]).mean())
+    k = np.repeat(np.arange(8), args.boats)
+    a = wind_from + k * np.pi / 4
+    tx, ty = 300 * np.cos(a), 300 * np.sin(a)
+    e.set_polar_angles(angles)
+    e.set_autopilot(True, tx, ty)
+    t0 = time.perf_counter()
+    e.advance(int(1800 / setup.dt))
+    s1800 = e.snapshot()
+    e.advance(int((args.duration - 1800) / setup.dt))
+    s = e.snapshot()
+    wall = time.perf_counter() - t0
+    print(f"{n} boats, {args.duration:.0f} s simulated in {wall:.0f} s wall")
+    print("dir(deg from wind)  arrived@1800  arrived@end  p50(s)  tacks(med)  gybes(med)  VMG m/s")
+    for j in range(8):
+        m = k == j
+        arrived = s["status"][m] == 1
+        d = np.hypot(tx[m] - s["x"][m], ty[m] - s["y"][m])
+        elapsed = np.where(arrived, s["stop_time"][m], args.duration)
+        vmg = ((300 - d) / elapsed).mean()
+        p50 = np.median(s["stop_time"][m][arrived]) if arrived.any() else float("nan")
+        print(f"{45 * j:>18}  {np.mean(s1800['status'][m] == 1):12.2f}  {arrived.mean():11.2f}  {p50:6.0f}  "
+              f"{np.median(s['tacks'][m]):10.0f}  {np.median(s['gybes'][m]):10.0f}  {vmg:7.3f}")
+
+
+if __name__ == "__main__":
+    main()
