@@ -7,8 +7,17 @@ import sys
 
 import numpy as np
 
-from .cli_common import (UsageError, add_boat_options, add_engine_options, add_wind_options, boat_from_args,
-                         integer, make_engine, number, wind_from_args)
+from .cli_common import (
+    UsageError,
+    add_boat_options,
+    add_engine_options,
+    add_wind_options,
+    boat_from_args,
+    integer,
+    make_engine,
+    number,
+    wind_from_args,
+)
 from .engine import DEFAULT_DT, RUNNING, STATUS_NAMES, EnsembleSetup
 from .errors import ParameterError
 from .params import check_real
