@@ -57,8 +57,15 @@ class Polar:
     within the autopilot's heel limit (all sail angles if none is)."""
 
     def best_upwind(self, d: int = 0):
-        """Per wind speed: (angle rad, VMG m/s) of the best upwind VMG."""
-        j = np.argmax(self.vmg_up[d], axis=1)
+        """Per wind speed: (angle rad, VMG m/s) of the best upwind VMG.
+
+        The angle maximises the VMG smoothed over neighbouring angles (a 1-2-1 average), so
+        that one lucky run among unsteady ones does not set the autopilot's beat angle; the VMG
+        reported is the measured one at that angle."""
+        v = self.vmg_up[d]
+        smooth = v.copy()
+        smooth[:, 1:-1] = (v[:, :-2] + 2 * v[:, 1:-1] + v[:, 2:]) / 4
+        j = np.argmax(smooth, axis=1)
         return self.twa[j], self.vmg_up[d][np.arange(len(j)), j]
 
     def best_downwind(self, d: int = 0):
@@ -158,7 +165,7 @@ def _cache_dir() -> Path:
 def _cache_key(design: BoatParams, settings: AutopilotSettings, dt: float) -> str:
     payload = json.dumps({"boat": design.as_dict(), "k_p": settings.k_p, "k_d": settings.k_d, "dt": dt,
                           "grid": [POLAR_WIND_SPEEDS, TWA_DEG, AUTOPILOT_POLAR_GRID], "heel_limit": settings.heel_limit,
-                          "version": 6}, sort_keys=True)
+                          "version": 7}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:24]
 
 
