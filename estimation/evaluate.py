@@ -31,6 +31,14 @@ from .ukf import DynamicsUKF, MastheadUKF, Tuning
 GOAL_WIND = WindParams(8.0, 1.0, 0.2)
 SETTLE = {"masthead": 30.0, "dynamics": 300.0, "raw_triangle": 30.0, "lowpass_triangle": 30.0, "prior": 300.0}
 """Settling time per estimator, s: the issue's 30 s with the masthead sensor, 5 minutes without."""
+MIN_SCORED = 60.0
+"""Runs shorter than settle + this (s) are scored after half their length instead (quick size)."""
+
+
+def settle_time(estimator: str, shortest: float) -> float:
+    """The settling time used for runs whose shortest lasts ``shortest`` s."""
+    s = SETTLE[estimator]
+    return s if shortest >= s + MIN_SCORED else min(s, 0.5 * shortest)
 CONVERGED_SPEED = 0.5
 CONVERGED_DIR_DEG = 5.0
 CONVERGE_WINDOW = 5.0
@@ -203,7 +211,7 @@ def _eval_block(cfg: EvalConfig, s_i: int, suite: str, c_i: int, name: str, prog
             for e in ESTIMATORS:
                 out = run_filter(e, cfg.boat, cfg.noise, cfg.tuning, w0, bad, t)
                 se, de = errors(out["w"], w_true)
-                m = t >= min(SETTLE[e], 0.5 * t[-1])
+                m = t >= settle_time(e, t[-1])
                 fault_rows.append({"suite": suite, "scenario": name, "estimator": e, "injected": injected,
                                    "health": out["health"], "finite": bool(np.all(np.isfinite(out["w"]))),
                                    "speed_rmse": _rms(se[m]), "dir_rmse_deg": _rms(de[m])})
@@ -222,7 +230,7 @@ def _rms(x) -> float:
 
 
 def _row(suite, scenario, estimator, runs, cfg) -> dict:
-    settle = min(SETTLE[estimator], 0.5 * min(r["t"][-1] for r in runs))
+    settle = settle_time(estimator, min(r["t"][-1] for r in runs))
     es, ed, conv, nees_runs = [], [], [], []
     for r in runs:
         se, de = errors(r["w"], r["w_true"])
