@@ -140,9 +140,14 @@ class EnsembleSetup:
             wind_table = np.broadcast_to(np.array([wind.mean, wind.std, wind.dir_std]), (n_boats, 3)).copy()
         else:
             wind_table = np.array([[w.mean, w.std, w.dir_std] for w in winds], dtype=np.float64)
-        return cls(boats=boat_table(designs), wind=wind_table, omega=np.ascontiguousarray(omega),
+        if isinstance(boats, BoatParams):  # one design: derive it once, broadcast
+            table = np.broadcast_to(boat_table(boats), (n_boats, len(BOAT_COLUMNS))).copy()
+            extra = {"unique_designs": [boats], "design_index": np.zeros(n_boats, dtype=np.int32)}
+        else:
+            table, extra = boat_table(designs), {}
+        return cls(boats=table, wind=wind_table, omega=np.ascontiguousarray(omega),
                    phase=np.ascontiguousarray(phase), dt=dt, limits=limits or ActuatorLimits(),
-                   designs=designs)
+                   designs=designs, **extra)
 
 
 def start_state(n_boats: int) -> dict[str, np.ndarray]:

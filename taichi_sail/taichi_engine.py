@@ -330,7 +330,7 @@ def _build_kernels():
                     new = s + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
                     finite = 1
                     for q in ti.static(range(8)):
-                        if not (ti.abs(new[q]) <= 1e300):  # false for NaN and inf
+                        if not (new[q] - new[q] == 0.0):  # NaN and inf give NaN (fast_math is off)
                             finite = 0
                     n += 1
                     if finite == 0:
