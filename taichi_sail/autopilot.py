@@ -73,6 +73,8 @@ class AutopilotSettings:
     arrival_radius : default arrival radius, m.
     max_leeway_correction : largest angle, rad, by which the bow is turned off the bearing to
         make the course over ground point at the target.
+    wear_instead_of_tack : 1 to change tack by turning through downwind (wearing), 0 to turn
+        through the wind; this boat stalls head to wind, so 1 is the default.
     """
 
     k_p: float = 1.2
@@ -84,12 +86,14 @@ class AutopilotSettings:
     heel_ease: float = 2.0
     arrival_radius: float = 10.0
     max_leeway_correction: float = math.radians(15.0)
+    wear_instead_of_tack: float = 1.0
 
     def __post_init__(self):
         bounds = {"k_p": (0.0, 20.0), "k_d": (0.0, 50.0), "wind_time_constant": (0.01, 600.0),
                   "tack_hysteresis": (0.0, 0.5), "min_tack_interval": (0.0, 600.0),
                   "heel_limit": (0.0, math.pi / 2), "heel_ease": (0.0, 100.0),
-                  "arrival_radius": (0.1, 1000.0), "max_leeway_correction": (0.0, 1.0)}
+                  "arrival_radius": (0.1, 1000.0), "max_leeway_correction": (0.0, 1.0),
+                  "wear_instead_of_tack": (0.0, 1.0)}
         for f in fields(self):
             low, high = bounds[f.name]
             object.__setattr__(self, f.name, check_real(f.name, getattr(self, f.name), low, high))
@@ -158,9 +162,13 @@ AUTOPILOT_FLOATS = ("target_x", "target_y", "arrival_radius", "heading_setpoint"
 the last tack or gybe s, filtered true-wind estimate m/s (world; (0, 0) until the first
 measurement), path sailed m, max |heel| rad."""
 
-AUTOPILOT_INTS = ("mode", "tack_side", "tacks", "gybes", "zone")
+AUTOPILOT_INTS = ("mode", "tack_side", "tacks", "gybes", "zone", "wearing")
 """Per-boat autopilot integers: MODE_*, the side of the wind the course lies on (+1: heading
-counter-clockwise of the direction the wind comes from, -1: clockwise), tacks and gybes made, ZONE_*."""
+counter-clockwise of the direction the wind comes from, -1: clockwise), tacks and gybes made, ZONE_*,
+and the turn direction (+1 counter-clockwise, -1 clockwise, 0 none) while changing tack through downwind."""
+
+WEAR_DONE = math.radians(20.0)
+"""A change of tack through downwind ends within this of the new heading, rad."""
 
 
 def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
@@ -223,7 +231,12 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
                           np.mod(-side * r, 2.0 * math.pi) <= angle + hyst)
     turn = target & (new_zone != ZONE_DIRECT) & may_turn & on_layline & ~entering
     side = np.where(turn, -side, side)
-    q["tacks"] = q["tacks"] + (turn & (new_zone == ZONE_BEAT))
+    tack = turn & (new_zone == ZONE_BEAT)
+    if s[SETTING_INDEX["wear_instead_of_tack"]] > 0.5:
+        # change tack the long way round, through downwind: this boat stalls head to wind
+        new_heading = wind_from + side * angle
+        q["wearing"] = np.where(tack, np.where(wrap(new_heading - alpha) >= 0.0, -1, 1), q["wearing"])
+    q["tacks"] = q["tacks"] + tack
     q["gybes"] = q["gybes"] + (turn & (new_zone == ZONE_RUN))
     q["last_tack_time"] = np.where(turn, t, q["last_tack_time"])
     q["tack_side"] = np.where(target, np.where(new_zone == ZONE_DIRECT, np.where(r >= 0.0, 1, -1), side), side)
@@ -241,7 +254,14 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     # --- rudder: PD on heading ---
     # feed-forward: a rudder aligned with the flow past the stern (the leeway) makes no yaw moment
     leeway = np.where(speed > 0.3, wrap(course - alpha), 0.0)
-    rudder = leeway - s[SETTING_INDEX["k_p"]] * wrap(heading - alpha) + s[SETTING_INDEX["k_d"]] * alpha_dot
+    err = wrap(heading - alpha)
+    wearing = q["wearing"]
+    # while wearing, the error is measured the long way round in the chosen direction
+    long_way = wearing * np.mod(wearing * (heading - alpha), 2.0 * math.pi)
+    done = (wearing != 0) & (np.abs(err) < WEAR_DONE)
+    q["wearing"] = np.where(done | ~target, 0, wearing)
+    err = np.where(q["wearing"] != 0, long_way, err)
+    rudder = leeway - s[SETTING_INDEX["k_p"]] * err + s[SETTING_INDEX["k_d"]] * alpha_dot
     q["rudder_cmd"] = np.where(active, np.clip(rudder, -ens.setup.limits.rudder_max, ens.setup.limits.rudder_max),
                                q["rudder_cmd"])
     # --- sail: the polar's table at the estimated wind, to leeward, eased for heel ---

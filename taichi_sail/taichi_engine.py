@@ -21,7 +21,15 @@ import math
 import numpy as np
 
 from . import runtime
-from .autopilot import N_TABLE_TWA, POLAR_WIND_SPEEDS, SAIL_COLUMN, SETTING_INDEX, TABLE_TWA_STEP_DEG, AutopilotSettings
+from .autopilot import (
+    N_TABLE_TWA,
+    POLAR_WIND_SPEEDS,
+    SAIL_COLUMN,
+    SETTING_INDEX,
+    TABLE_TWA_STEP_DEG,
+    WEAR_DONE,
+    AutopilotSettings,
+)
 from .engine import FLOAT_QUANTITIES, INT_QUANTITIES, Ensemble, EnsembleSetup, start_state
 from .physics import BOAT_COLUMNS, STATE_NAMES
 
@@ -171,6 +179,7 @@ def _build_kernels():
     S = SETTING_INDEX
     NA = N_TABLE_TWA
     SAIL_COL = SAIL_COLUMN
+    WEAR_END = WEAR_DONE
     TWA_STEP = math.radians(TABLE_TWA_STEP_DEG)
 
     @ti.func
@@ -205,7 +214,7 @@ def _build_kernels():
                 x: nd1, y: nd1, vx: nd1, vy: nd1, alpha: nd1, alpha_dot: nd1, beta: nd1, beta_dot: nd1,
                 rudder: nd1, sail: nd1, rudder_cmd: nd1, sail_cmd: nd1,
                 status: ndi, stop_time: nd1,
-                mode: ndi, tack_side: ndi, tacks: ndi, gybes: ndi, zone: ndi,
+                mode: ndi, tack_side: ndi, tacks: ndi, gybes: ndi, zone: ndi, wearing: ndi,
                 target_x: nd1, target_y: nd1, arrival_radius: nd1, heading_setpoint: nd1, last_tack_time: nd1,
                 wind_est_x: nd1, wind_est_y: nd1, path_length: nd1, max_heel: nd1,
                 boat: nd2, wind_par: nd2, omega: nd3, phase: nd3, limits: nd1,
@@ -216,7 +225,7 @@ def _build_kernels():
                 gam, dlt = rudder[i], sail[i]
                 gam_cmd, dlt_cmd = rudder_cmd[i], sail_cmd[i]
                 m = mode[i]
-                side, n_tacks, n_gybes, zn = tack_side[i], tacks[i], gybes[i], zone[i]
+                side, n_tacks, n_gybes, zn, wear = tack_side[i], tacks[i], gybes[i], zone[i], wearing[i]
                 last_turn = last_tack_time[i]
                 est = vec2(wind_est_x[i], wind_est_y[i])
                 tgt = vec2(target_x[i], target_y[i])
@@ -281,6 +290,8 @@ def _build_kernels():
                                 last_turn = t
                                 if new_zone == 1:
                                     n_tacks += 1
+                                    if settings[S["wear_instead_of_tack"]] > 0.5:
+                                        wear = -1 if wrap(wind_from + side * angle - s[4]) >= 0.0 else 1
                                 else:
                                     n_gybes += 1
                             if new_zone == 0:
@@ -309,7 +320,15 @@ def _build_kernels():
                         leeway = 0.0
                         if vel.norm() > 0.3:
                             leeway = wrap(ti.atan2(vel[1], vel[0]) - s[4])
-                        gam_cmd = leeway - settings[S["k_p"]] * wrap(heading - s[4]) + settings[S["k_d"]] * s[5]
+                        err = wrap(heading - s[4])
+                        if wear != 0:
+                            if ti.abs(err) < WEAR_END or m != 2:
+                                wear = 0
+                            else:
+                                # the long way round, in the chosen direction
+                                e = wear * (heading - s[4])
+                                err = wear * (e - 2.0 * PI * ti.floor(e / (2.0 * PI)))
+                        gam_cmd = leeway - settings[S["k_p"]] * err + settings[S["k_d"]] * s[5]
                         gam_cmd = ti.min(ti.max(gam_cmd, -limits[0]), limits[0])
                     # actuators slew toward their commands, then hold through the step
                     gam += ti.min(ti.max(gam_cmd - gam, -limits[2] * dt), limits[2] * dt)
@@ -352,7 +371,7 @@ def _build_kernels():
                 alpha[i], alpha_dot[i], beta[i], beta_dot[i] = s[4], s[5], s[6], s[7]
                 rudder[i], sail[i] = gam, dlt
                 rudder_cmd[i], sail_cmd[i] = gam_cmd, dlt_cmd
-                tack_side[i], tacks[i], gybes[i], zone[i] = side, n_tacks, n_gybes, zn
+                tack_side[i], tacks[i], gybes[i], zone[i], wearing[i] = side, n_tacks, n_gybes, zn, wear
                 last_tack_time[i] = last_turn
                 wind_est_x[i], wind_est_y[i] = est[0], est[1]
                 path_length[i], max_heel[i] = path, heel_max
@@ -463,7 +482,8 @@ class TaichiEnsemble(Ensemble):
         kernels()["advance"](n_steps, self.steps_done, self.dt,
                              *(a[n] for n in STATE_NAMES), a["rudder"], a["sail"], a["rudder_cmd"], a["sail_cmd"],
                              a["status"], a["stop_time"],
-                             *(a[n] for n in ("mode", "tack_side", "tacks", "gybes", "zone", "target_x", "target_y",
+                             *(a[n] for n in ("mode", "tack_side", "tacks", "gybes", "zone", "wearing", "target_x",
+                                              "target_y",
                                               "arrival_radius", "heading_setpoint", "last_tack_time", "wind_est_x",
                                               "wind_est_y", "path_length", "max_heel")),
                              p["boat"], p["wind_par"], p["omega"], p["phase"], p["limits"],
