@@ -49,6 +49,7 @@ def _build_kernels():
     vec2 = ti.math.vec2
     vec16 = ti.types.vector(16, float)
     PI = math.pi
+    F2_ZERO = 0.0366  # 1/0.0366^2 = 746.5 > 745.2, where exp underflows past the least subnormal
     SQRT8 = math.sqrt(8.0)
     nd1 = ti.types.ndarray(dtype=float, ndim=1)
     nd2 = ti.types.ndarray(dtype=float, ndim=2)
@@ -74,7 +75,8 @@ def _build_kernels():
     @ti.func
     def f2(x):
         r = 0.0
-        if x > 0.0:
+        # below F2_ZERO, exp(-1/x^2) underflows to exactly 0 in f64 (and in f32): skip it
+        if x > F2_ZERO:
             r = 2.0e4 * ti.exp(-1.0 / (x * x) - 12.0 * x)
         return r
 
@@ -88,17 +90,16 @@ def _build_kernels():
         return vec2(v[0] * c - v[1] * s, v[0] * s + v[1] * c)
 
     @ti.func
-    def derivative(i, boat: ti.template(), s, rudder, sail, wind):
-        """d/dt of s = [x, y, vx, vy, alpha, alpha_dot, beta, beta_dot] (ti.Vector 8).
+    def derivative(i, boat: ti.template(), s, cg, sg, cd, sd, wind):
+        """d/dt of s = [x, y, vx, vy, alpha, alpha_dot, beta, beta_dot] (ti.Vector 8), with the
+        rudder and sail given by their cosines and sines (cg, sg, cd, sd: held through a step).
 
-        cos and sin of alpha, delta, gamma and beta are taken once per evaluation; every
-        rotation of section 5 is built from them (angle sums by the addition formulas)."""
+        cos and sin of alpha and beta are taken once per evaluation; every rotation of
+        section 5 is built from them (angle sums by the addition formulas)."""
         L = boat[i, C["length"]]
         v = vec2(s[2], s[3])
         alpha, alpha_dot, beta, beta_dot = s[4], s[5], s[6], s[7]
         ca, sa = ti.cos(alpha), ti.sin(alpha)
-        cd, sd = ti.cos(sail), ti.sin(sail)
-        cg, sg = ti.cos(rudder), ti.sin(rudder)
         cb, sb = ti.cos(beta), ti.sin(beta)
         # relative velocities
         v_wh = rotc(wind - v, ca, -sa)
@@ -342,10 +343,11 @@ def _build_kernels():
                     s0, c0 = rotate_phases(hs0, hc0, cs0, sn0)
                     s1, c1 = rotate_phases(hs1, hc1, cs1, sn1)
                     w1 = wind_from_sums(i, wind_par, s0.sum(), s1.sum())
-                    k1 = derivative(i, boat, s, gam, dlt, w0)
-                    k2 = derivative(i, boat, s + dt / 2.0 * k1, gam, dlt, wh)
-                    k3 = derivative(i, boat, s + dt / 2.0 * k2, gam, dlt, wh)
-                    k4 = derivative(i, boat, s + dt * k3, gam, dlt, w1)
+                    cg, sg, cd, sd = ti.cos(gam), ti.sin(gam), ti.cos(dlt), ti.sin(dlt)
+                    k1 = derivative(i, boat, s, cg, sg, cd, sd, w0)
+                    k2 = derivative(i, boat, s + dt / 2.0 * k1, cg, sg, cd, sd, wh)
+                    k3 = derivative(i, boat, s + dt / 2.0 * k2, cg, sg, cd, sd, wh)
+                    k4 = derivative(i, boat, s + dt * k3, cg, sg, cd, sd, w1)
                     new = s + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
                     finite = 1
                     for q in ti.static(range(8)):

@@ -70,7 +70,9 @@ def taichi_derivative(ti_cpu):
     def evaluate(state: nd2, ctrl: nd2, boat: nd2, out: nd2):
         for i in range(state.shape[0]):
             s = ti.Vector([state[i, q] for q in ti.static(range(8))])
-            d = deriv(i, boat, s, ctrl[i, 0], ctrl[i, 1], ti.math.vec2(ctrl[i, 2], ctrl[i, 3]))
+            rudder, sail = ctrl[i, 0], ctrl[i, 1]
+            d = deriv(i, boat, s, ti.cos(rudder), ti.sin(rudder), ti.cos(sail), ti.sin(sail),
+                      ti.math.vec2(ctrl[i, 2], ctrl[i, 3]))
             for q in ti.static(range(8)):
                 out[i, q] = d[q]
 
