@@ -186,7 +186,6 @@ def simulate(scenario: Scenario | str, n_runs: int, duration: float, seed: int =
     out_sail = np.empty((n_runs, n_t))
     out_wind = np.empty((n_runs, n_t, 2))
     out_status = np.empty((n_runs, n_t), dtype=np.int32)
-    tacks = np.zeros(n_runs, dtype=int)
     for k in range(n_t):
         state = ens.state()
         wind = ens.wind_at()
@@ -208,7 +207,6 @@ def simulate(scenario: Scenario | str, n_runs: int, duration: float, seed: int =
             turn = (phase == 1) & (t - phase_t >= TACK_BUILD_S)
             phase = np.where(turn, 2, phase)
             side = np.where(turn, -side, side)
-            tacks += turn
             last_tack = np.where(turn, t, last_tack)
             heading = np.where(phase == 1, from_dir - side * TACK_BUILD_TWA, from_dir - side * scenario.twa)
             err = wrap(heading - state[:, 4])
@@ -222,18 +220,16 @@ def simulate(scenario: Scenario | str, n_runs: int, duration: float, seed: int =
         else:
             heading = None
             if not autopilot:
-                heading, side, n_new = _passage_heading(state, from_dir, scenario.target, side)
-                tacks += n_new
+                heading, side, _ = _passage_heading(state, from_dir, scenario.target, side)
         if heading is not None:
             rudder = helm.rudder(state, heading)
             if scenario.mode == "beat":  # helm hard over through the tack
                 rudder = np.where(turning, -np.sign(err) * setup.limits.rudder_max, rudder)
             ens.command(rudder=rudder, sail=helm.sail(state, wind))
         ens.advance(RECORD_STEPS)
-    if autopilot:
-        tacks = np.asarray(ens.get("tacks"), dtype=int)
-    if scenario.mode == "beat":
-        tacks = side_changes(out_state, out_wind)
+    # tacks (and gybes) made, counted the same way for the helmsman and the autopilot (whose
+    # own counter, ens.get("tacks"), counts decisions to tack, made or not)
+    tacks = side_changes(out_state, out_wind)
     t = np.arange(n_t) * RECORD_STEPS * setup.dt
     return Truth(t, out_state, out_rudder, out_sail, out_wind, out_status, scenario.name,
                  list(setup.designs), [WindParams(*w) for w in setup.wind], tacks)
@@ -256,20 +252,26 @@ def _passage_heading(state, from_dir, target, side, margin=math.radians(10.0)):
 
 
 def side_changes(state: np.ndarray, wind: np.ndarray, hold: int = 50) -> np.ndarray:
-    """(n_runs,) how often the true wind changed sides of the boat for good (held ``hold``
-    records, 5 s): tacks or gybes actually made, not just attempted."""
+    """(n_runs,) tacks made: the true wind crossed the bow to the other side of the boat and
+    stayed there ``hold`` records (5 s). Crossings of the stern (gybes, or a wind shift
+    dead downwind) are not counted."""
     from_dir = np.arctan2(-wind[..., 1], -wind[..., 0])
-    side = np.sign(wrap(from_dir - state[..., 4]))
+    twa = wrap(from_dir - state[..., 4])
+    side = np.sign(twa)
     out = np.zeros(state.shape[0], dtype=int)
     for r in range(state.shape[0]):
         current = side[r, 0]
-        run_len = 0
-        for s in side[r, 1:]:
-            run_len = run_len + 1 if s != current else 0
-            if run_len >= hold:
-                out[r] += 1
-                current = s
-                run_len = 0
+        start = 0
+        for k in range(1, state.shape[1]):
+            if side[r, k] == current:
+                start = 0
+                continue
+            if start == 0:
+                start = k  # first record on the other side: where it crossed
+            if k - start + 1 >= hold:
+                out[r] += abs(twa[r, start]) < math.pi / 2.0
+                current = side[r, k]
+                start = 0
     return out
 
 
