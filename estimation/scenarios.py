@@ -70,7 +70,7 @@ SCENARIOS = {
                     description="running 170 deg off the mean wind, sail out"),
     "passage": Scenario("passage", "passage", target=(400.0, 300.0),
                         description="the engine's autopilot (issue 3) sails for (400, 300) m, upwind of the "
-                                    "start: it beats, with tacks; records end at arrival"),
+                                    "start: it beats (its tack attempts fall back); records end at arrival"),
 }
 
 
