@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench system-deps clean
+.PHONY: run test lint bench eval system-deps clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -35,6 +35,9 @@ test: $(STAMP) system-deps lint
 
 bench: $(STAMP)
 	$(VENV)/bin/taichi-sail bench --out runs/bench
+
+eval: $(STAMP)
+	$(VENV)/bin/taichi-sail estimate-eval --jobs 2 --out runs/estimate-eval
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache

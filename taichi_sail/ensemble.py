@@ -6,7 +6,6 @@ ensemble panel call. The autopilot's angles come from each design's cached polar
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
@@ -191,5 +190,4 @@ def build_setup(n_boats: int, design: BoatParams | Sequence[BoatParams], wind: W
     return EnsembleSetup.build(len(boats), boats, wind, randoms=np.tile(r, (len(designs), 1, 1, 1)), dt=dt)
 
 
-__all__ = ["EnsembleResult", "run_ensemble", "sweep_designs", "parse_sweep", "build_setup", "BOATS_CSV_HEADER",
-           "math"]
+__all__ = ["EnsembleResult", "run_ensemble", "sweep_designs", "parse_sweep", "build_setup", "BOATS_CSV_HEADER"]

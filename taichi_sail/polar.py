@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -219,8 +218,4 @@ def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: Autop
     return [_memory[k] for k in keys]
 
 
-def degrees(a) -> np.ndarray:
-    return np.degrees(np.asarray(a))
-
-
-__all__ = ["Polar", "compute_polar", "autopilot_angles", "TWA_DEG", "SAIL_DEG", "math"]
+__all__ = ["Polar", "compute_polar", "autopilot_angles", "TWA_DEG", "SAIL_DEG"]
