@@ -99,19 +99,25 @@ def target_from_args(args, attr: str = "target") -> tuple[float, float]:
     return check_target(*getattr(args, attr), name="--target")
 
 
-def make_engine(args, setup):
-    """The engine that --engine, --arch and --precision ask for, with Taichi initialised."""
+def engine_factory(args):
+    """``make(setup, settings=None)`` building the engine that --engine, --arch and --precision
+    ask for; Taichi is initialised here, once."""
     if args.engine == "numpy":
         if getattr(args, "precision", "f64") != "f64":
             raise UsageError("--precision f32 applies to the Taichi engine only; the NumPy engine is f64")
         from .numpy_engine import NumpyEnsemble
 
-        return NumpyEnsemble(setup)
+        return lambda setup, settings=None: NumpyEnsemble(setup, settings)
     from . import runtime
     from .taichi_engine import TaichiEnsemble
 
     runtime.init(args.arch, args.precision, fallback_to_cpu=getattr(args, "fallback_to_cpu", False))
-    return TaichiEnsemble(setup)
+    return lambda setup, settings=None: TaichiEnsemble(setup, settings)
+
+
+def make_engine(args, setup):
+    """The engine that --engine, --arch and --precision ask for, with Taichi initialised."""
+    return engine_factory(args)(setup)
 
 
 def fail(message: str) -> int:

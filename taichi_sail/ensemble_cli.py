@@ -23,6 +23,7 @@ from .cli_common import (
     add_engine_options,
     add_wind_options,
     boat_from_args,
+    engine_factory,
     integer,
     number,
     point,
@@ -71,21 +72,6 @@ def register(sub) -> None:
     add_engine_options(q)
     q.add_argument("--out", default="runs/polar", help="output directory (default runs/polar)")
     q.set_defaults(func=run_polar_command)
-
-
-def engine_factory(args):
-    """make_engine(setup, settings=None) for the options chosen (Taichi initialised once)."""
-    if args.engine == "numpy":
-        if args.precision != "f64":
-            raise UsageError("--precision f32 applies to the Taichi engine only; the NumPy engine is f64")
-        from .numpy_engine import NumpyEnsemble
-
-        return lambda setup, settings=None: NumpyEnsemble(setup, settings)
-    from . import runtime
-    from .taichi_engine import TaichiEnsemble
-
-    runtime.init(args.arch, args.precision, fallback_to_cpu=args.fallback_to_cpu)
-    return lambda setup, settings=None: TaichiEnsemble(setup, settings)
 
 
 class Staging:
