@@ -1,0 +1,45 @@
+"""Issue 3, steady wind: the autopilot's VMG toward a target 900 m dead upwind and one dead
+downwind at 4, 8 and 12 m/s (sigma 0), to compare with the polar's best VMGs.
+
+Usage: .venv/bin/python tools/steady_vmg_issue3.py [--distance 900]
+"""
+
+import argparse
+import math
+
+import numpy as np
+
+from taichi_sail import runtime
+from taichi_sail.engine import ARRIVED, EnsembleSetup
+from taichi_sail.params import BoatParams, WindParams
+from taichi_sail.polar import autopilot_angles
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--distance", type=float, default=900.0)
+    ap.add_argument("--duration", type=float, default=1800.0)
+    args = ap.parse_args()
+    runtime.init("cpu", "f64")
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    angles = autopilot_angles([BoatParams()], TaichiEnsemble)[0]
+    dist = args.distance
+    print("wind m/s  upwind VMG m/s (tacks)  downwind VMG m/s (gybes)")
+    for speed in (4.0, 8.0, 12.0):
+        e = TaichiEnsemble(EnsembleSetup.build(2, wind=WindParams(speed, 0, 0)))
+        e.set_polar_angles(angles)
+        w = e.wind_at(0)[0]
+        wind_from = math.atan2(-w[1], -w[0])
+        c, s = math.cos(wind_from), math.sin(wind_from)
+        e.set_autopilot(True, [dist * c, -dist * c], [dist * s, -dist * s])
+        e.advance(int(round(args.duration / e.dt)))
+        snap = e.snapshot()
+        d = np.hypot(snap["target_x"] - snap["x"], snap["target_y"] - snap["y"])
+        elapsed = np.where(snap["status"] == ARRIVED, snap["stop_time"], args.duration)
+        vmg = (dist - d) / elapsed
+        print(f"{speed:8.0f}  {vmg[0]:14.3f} ({snap['tacks'][0]})  {vmg[1]:16.3f} ({snap['gybes'][1]})")
+
+
+if __name__ == "__main__":
+    main()
