@@ -103,8 +103,22 @@ class Staging:
         os.replace(self.tmp / last, self.out / last)
         self.tmp.rmdir()
 
+    def commit_json(self, name: str, data: dict) -> None:
+        """Write ``name`` (the completion marker) and move everything into DIR."""
+        with open(self.path(name), "w") as fh:
+            json.dump(data, fh, indent=2)
+        self.commit(name)
+
     def abort(self) -> None:
         shutil.rmtree(self.tmp, ignore_errors=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is not None:
+            self.abort()
+        return False
 
 
 def progress_bar(enabled: bool, duration: float):
@@ -159,8 +173,7 @@ def run_ensemble_command(args) -> int:
         designs = [boat]
         setup = build_setup(args.boats, boat, wind, args.seed, dt=args.dt)
     make_engine = engine_factory(args)
-    staging = Staging(args.out)
-    try:
+    with Staging(args.out) as staging:
         wall0 = time.perf_counter()
         result = run_ensemble(setup, target, make_engine, duration=duration, arrival_radius=radius,
                               n_tracks=0 if sweeps else args.tracks,
@@ -189,12 +202,7 @@ def run_ensemble_command(args) -> int:
                        f"{args.boats} boats, wind {wind.mean:g}/{wind.std:g}/{wind.dir_std:g}")
             arrival_hist_png(staging.path("arrival_hist.png"), result.arrival_time, args.boats, "arrival time")
             summary = _summary(result, inputs, args.seed, wall)
-        with open(staging.path("summary.json"), "w") as fh:
-            json.dump(summary, fh, indent=2)
-        staging.commit("summary.json")
-    except BaseException:
-        staging.abort()
-        raise
+        staging.commit_json("summary.json", summary)
     print(_table(summary, args.out))
     return 0
 
@@ -276,8 +284,7 @@ def run_polar_command(args) -> int:
     duration = check_real("--duration", args.duration, 1.0, 3600.0)
     measure = check_real("--measure", args.measure, 0.5, duration)
     make_engine = engine_factory(args)
-    staging = Staging(args.out)
-    try:
+    with Staging(args.out) as staging:
         t0 = time.perf_counter()
         polar = compute_polar([boat], lambda s: make_engine(s), wind_speeds=speeds, duration=duration,
                               measure=measure, dt=args.dt, signed=args.both_tacks)
@@ -312,12 +319,7 @@ def run_polar_command(args) -> int:
             summary["max_relative_port_starboard_difference"] = sym
         polar_png(staging.path("polar.png"), polar.twa[pos], np.array(speeds), polar.speed[0][:, pos],
                   f"polar, L = {boat.length:g} m (speed m/s)")
-        with open(staging.path("polar.json"), "w") as fh:
-            json.dump(summary, fh, indent=2)
-        staging.commit("polar.json")
-    except BaseException:
-        staging.abort()
-        raise
+        staging.commit_json("polar.json", summary)
     print("wind m/s   best upwind: angle  VMG m/s   best downwind: angle  VMG m/s")
     for k, b in best.items():
         print(f"{k:>8}   {b['upwind_angle_deg']:17.0f}  {b['upwind_vmg']:7.3f}   {b['downwind_angle_deg']:19.0f}"
