@@ -13,15 +13,19 @@ Every step, for a boat in MODE_TARGET:
    filtered with time constant ``wind_time_constant``; it blows *from* ``theta``.
 2. Bearing b and distance d to the target; d <= arrival radius ends the run (ARRIVED).
 3. Signed true wind angle of the target, ``r = wrap(b - theta)``. With the polar's best
-   upwind-VMG angle A and best downwind-VMG angle D at the estimated wind speed:
-   - |r| < A (the target is in the no-go zone): beat, heading theta + s A on tack s;
-     tack (s -> -s) once the target lies on the other tack's layline, ``-s r >= A - hysteresis``,
-     and never sooner than ``min_tack_interval`` after the last tack or gybe;
+   upwind-VMG angle A, the course C made good there (A plus the leeway; about 90 deg for the
+   reference boat, which slides sideways a lot) and the best downwind-VMG angle D at the
+   estimated wind speed:
+   - |r| < C (the target cannot be fetched): beat, heading theta + s A on tack s;
+     tack (s -> -s) once the target lies on the other tack's layline, ``-s r >= C - hysteresis``
+     (drawn with the course, not the heading: a tack on a heading layline falls short by the
+     leeway and has to be repeated), never sooner than ``min_tack_interval`` after the last one;
    - |r| > D (dead downwind sailing is slower than gybing downwind): heading theta + s D,
      gybing on the mirrored layline, ``(-s r) mod 2 pi <= D + hysteresis``;
    - otherwise steer the course over ground at the target: the bow points off the bearing
      by the leeway (heading minus course), at most ``max_leeway_correction``, and never
-     closer to the wind than A; s follows the side the wind is on.
+     closer to the wind than A (there the sail is trimmed as on a beat); s follows the side
+     the wind is on.
    A boat leaving a beat or a run keeps its side; re-entering uses it again (no chatter).
 4. Rudder: the leeway angle as feed-forward (a rudder aligned with the flow past the stern
    makes no yaw moment; without it a heading is held only with a large standing error) plus
@@ -114,6 +118,9 @@ class PolarAngles:
     run_angle : (5,) true wind angle, rad, of best downwind VMG (pi: run straight)
     sail : (5, 37) sail angle |delta|, rad, giving the most speed at true wind angles 0..180 deg
     beat_sail, run_sail : (5,) |delta|, rad, giving those best VMGs (used while beating or running)
+    beat_course : (5,) angle, rad, between the wind and the course over ground made good at the
+        best upwind VMG: the beat angle plus the leeway. Targets closer to the wind than this
+        cannot be fetched; the laylines are drawn with it (default: beat_angle, no leeway).
     """
 
     beat_angle: tuple
@@ -121,6 +128,7 @@ class PolarAngles:
     sail: tuple = ()
     beat_sail: tuple = ()
     run_sail: tuple = ()
+    beat_course: tuple = ()
 
     def as_row(self) -> np.ndarray:
         sail = np.asarray(self.sail, dtype=np.float64)
@@ -128,12 +136,14 @@ class PolarAngles:
             sail = np.full((len(POLAR_WIND_SPEEDS), N_TABLE_TWA), math.radians(40.0))
         beat_sail = np.asarray(self.beat_sail, float) if len(self.beat_sail) else sail[:, 0] * 0 + math.radians(30)
         run_sail = np.asarray(self.run_sail, float) if len(self.run_sail) else sail[:, 0] * 0 + math.radians(80)
-        return np.concatenate([np.asarray(self.beat_angle, float), np.asarray(self.run_angle, float),
-                               beat_sail, run_sail, sail.ravel()])
+        beat = np.asarray(self.beat_angle, float)
+        course = np.maximum(np.asarray(self.beat_course, float), beat) if len(self.beat_course) else beat
+        return np.concatenate([beat, np.asarray(self.run_angle, float), beat_sail, run_sail, sail.ravel(), course])
 
 
 SAIL_COLUMN = 4 * len(POLAR_WIND_SPEEDS)
-TABLE_WIDTH = SAIL_COLUMN + len(POLAR_WIND_SPEEDS) * N_TABLE_TWA
+COURSE_COLUMN = SAIL_COLUMN + len(POLAR_WIND_SPEEDS) * N_TABLE_TWA
+TABLE_WIDTH = COURSE_COLUMN + len(POLAR_WIND_SPEEDS)
 
 
 DEFAULT_ANGLES = PolarAngles(beat_angle=(math.radians(55.0),) * 5, run_angle=(math.radians(150.0),) * 5)
@@ -213,22 +223,26 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     rows = np.arange(ens.n_boats)
     beat = table[rows, idx] + frac * (table[rows, idx + 1] - table[rows, idx])
     run = table[rows, n + idx] + frac * (table[rows, n + idx + 1] - table[rows, n + idx])
+    course_col = COURSE_COLUMN
+    lay = np.maximum(table[rows, course_col + idx] + frac * (table[rows, course_col + idx + 1]
+                                                             - table[rows, course_col + idx]), beat)
     hyst = s[SETTING_INDEX["tack_hysteresis"]]
     zone = q["zone"]
     abs_r = np.abs(r)
-    new_zone = np.where(zone == ZONE_BEAT, np.where(abs_r < beat + hyst, ZONE_BEAT, ZONE_DIRECT),
+    new_zone = np.where(zone == ZONE_BEAT, np.where(abs_r < lay + hyst, ZONE_BEAT, ZONE_DIRECT),
                np.where(zone == ZONE_RUN, np.where(abs_r > run - hyst, ZONE_RUN, ZONE_DIRECT),
-               np.where(abs_r < beat, ZONE_BEAT, np.where(abs_r > run, ZONE_RUN, ZONE_DIRECT))))
+               np.where(abs_r < lay, ZONE_BEAT, np.where(abs_r > run, ZONE_RUN, ZONE_DIRECT))))
     heading_side = np.where(wrap(alpha - wind_from) >= 0.0, 1, -1)
     side = q["tack_side"]
     entering = (new_zone != zone) & (new_zone != ZONE_DIRECT)
     side = np.where(target & entering, heading_side, side)
     angle = np.where(new_zone == ZONE_BEAT, beat, run)
     may_turn = (t - q["last_tack_time"]) >= s[SETTING_INDEX["min_tack_interval"]]
-    # the target's angle from the wind on the other side: it grows toward A while beating and
-    # shrinks toward D while running; tack or gybe on reaching that layline
-    on_layline = np.where(new_zone == ZONE_BEAT, -side * r >= angle - hyst,
-                          np.mod(-side * r, 2.0 * math.pi) <= angle + hyst)
+    # the target's angle from the wind on the other side: it grows toward the course made good
+    # while beating and shrinks toward D while running; tack or gybe on reaching that layline
+    other = -side * r
+    on_layline = np.where(new_zone == ZONE_BEAT, other >= lay - hyst,
+                          np.mod(other, 2.0 * math.pi) <= angle + hyst)
     turn = target & (new_zone != ZONE_DIRECT) & may_turn & on_layline & ~entering
     side = np.where(turn, -side, side)
     tack = turn & (new_zone == ZONE_BEAT)
@@ -248,7 +262,8 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
                                s[SETTING_INDEX["max_leeway_correction"]])
     # never point higher than the beat angle while steering straight
     direct_twa = wrap(direct - wind_from)
-    direct = np.where(np.abs(direct_twa) < beat, wind_from + np.where(direct_twa >= 0.0, 1.0, -1.0) * beat, direct)
+    pinned = (new_zone == ZONE_DIRECT) & (np.abs(direct_twa) < beat)
+    direct = np.where(pinned, wind_from + np.where(direct_twa >= 0.0, 1.0, -1.0) * beat, direct)
     heading = np.where(new_zone == ZONE_DIRECT, direct, wind_from + side * angle)
     heading = np.where(target, heading, q["heading_setpoint"])
     # --- rudder: PD on heading ---
@@ -280,7 +295,9 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     magnitude = lo + frac * (hi - lo)
     beat_sail = table[rows, 2 * n + idx] + frac * (table[rows, 2 * n + idx + 1] - table[rows, 2 * n + idx])
     run_sail = table[rows, 3 * n + idx] + frac * (table[rows, 3 * n + idx + 1] - table[rows, 3 * n + idx])
-    magnitude = np.where(new_zone == ZONE_BEAT, beat_sail, np.where(new_zone == ZONE_RUN, run_sail, magnitude))
+    # pointing as high as the boat goes: trim as on a beat (the max-speed sail sags off to leeward)
+    magnitude = np.where((new_zone == ZONE_BEAT) | pinned, beat_sail,
+                         np.where(new_zone == ZONE_RUN, run_sail, magnitude))
     magnitude = magnitude + s[SETTING_INDEX["heel_ease"]] * np.maximum(np.abs(beta) - s[SETTING_INDEX["heel_limit"]],
                                                                         0.0)
     magnitude = np.minimum(magnitude, ens.setup.limits.sail_max)

@@ -65,8 +65,9 @@ def register(sub) -> None:
                        description="Heading-hold runs in steady wind, every point and sail angle in one launch.")
     add_boat_options(q)
     q.add_argument("--wind-speeds", default="4,6,8,10,12", help="true wind speeds m/s, comma separated (4..12)")
-    q.add_argument("--duration", type=number, default=180.0, help="seconds per run (default 180)")
-    q.add_argument("--measure", type=number, default=120.0, help="last seconds averaged (default 120)")
+    q.add_argument("--duration", type=number, default=420.0, help="seconds per run (default 420)")
+    q.add_argument("--measure", type=number, default=300.0,
+                   help="last seconds averaged (default 300: close to the wind the runs oscillate)")
     q.add_argument("--dt", type=number, default=DEFAULT_DT, help=f"RK4 step, s (default {DEFAULT_DT})")
     q.add_argument("--both-tacks", action="store_true", help="also run negative angles and report symmetry")
     add_engine_options(q)

@@ -54,18 +54,24 @@ class Polar:
     sail_table: np.ndarray = None
     """(D, S, A) |delta| of most speed among the sail angles whose heel at the end of the run is
     within the autopilot's heel limit (all sail angles if none is)."""
+    vmg_up_course: np.ndarray = None
+    """(D, S, A) angle, rad, between the wind and the course over ground of the best upwind-VMG
+    run at each point (the heading's angle plus the leeway)."""
 
     def best_upwind(self, d: int = 0):
-        """Per wind speed: (angle rad, VMG m/s) of the best upwind VMG.
+        """Per wind speed: (angle rad, VMG m/s) of the best upwind VMG: the largest measured over
+        every angle and sail angle of the grid."""
+        j = np.argmax(self.vmg_up[d], axis=1)
+        return self.twa[j], self.vmg_up[d][np.arange(len(j)), j]
 
-        The angle maximises the VMG smoothed over neighbouring angles (a 1-2-1 average), so
-        that one lucky run among unsteady ones does not set the autopilot's beat angle; the VMG
-        reported is the measured one at that angle."""
+    def beat_index(self, d: int = 0) -> np.ndarray:
+        """Per wind speed, the index of the autopilot's beat angle: the best upwind VMG smoothed
+        over neighbouring angles (a 1-2-1 average), so that one lucky run among unsteady ones
+        (close to the wind this boat oscillates) does not set it."""
         v = self.vmg_up[d]
         smooth = v.copy()
         smooth[:, 1:-1] = (v[:, :-2] + 2 * v[:, 1:-1] + v[:, 2:]) / 4
-        j = np.argmax(smooth, axis=1)
-        return self.twa[j], self.vmg_up[d][np.arange(len(j)), j]
+        return np.argmax(smooth, axis=1)
 
     def best_downwind(self, d: int = 0):
         """Per wind speed: (angle rad, VMG m/s, positive downwind) of the best downwind VMG."""
@@ -74,7 +80,8 @@ class Polar:
 
     def autopilot_angles(self, d: int = 0) -> PolarAngles:
         """Beat and run angles at POLAR_WIND_SPEEDS (interpolated over this polar's speeds)."""
-        up, _ = self.best_upwind(d)
+        ju = self.beat_index(d)
+        up = self.twa[ju]
         down, _ = self.best_downwind(d)
         twa_deg = np.degrees(self.twa)
         grid = np.arange(0, 181, TABLE_TWA_STEP_DEG)
@@ -82,20 +89,21 @@ class Polar:
                               for s in range(len(self.wind_speeds))])
         sail = np.stack([np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, per_speed[:, a]) for a in range(len(grid))],
                         axis=1)
-        ju = np.argmax(self.vmg_up[d], axis=1)
         jd = np.argmax(self.vmg_down[d], axis=1)
         rows = np.arange(len(self.wind_speeds))
         beat_sail = self.vmg_up_sail[d][rows, ju]
         run_sail = self.vmg_down_sail[d][rows, jd]
+        beat_course = self.vmg_up_course[d][rows, ju]
         return PolarAngles(beat_angle=tuple(np.abs(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, up))),
                            run_angle=tuple(np.abs(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, down))),
                            beat_sail=tuple(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, beat_sail)),
                            run_sail=tuple(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, run_sail)),
-                           sail=tuple(map(tuple, sail)))
+                           sail=tuple(map(tuple, sail)),
+                           beat_course=tuple(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, beat_course)))
 
 
 def compute_polar(designs: Sequence[BoatParams], make_engine, wind_speeds=POLAR_WIND_SPEEDS,
-                  twa_deg=TWA_DEG, sail_deg=SAIL_DEG, duration: float = 180.0, measure: float = 120.0,
+                  twa_deg=TWA_DEG, sail_deg=SAIL_DEG, duration: float = 420.0, measure: float = 300.0,
                   dt: float = DEFAULT_DT, settings: AutopilotSettings | None = None, signed: bool = False) -> Polar:
     """Run the heading-hold grid in one ensemble launch.
 
@@ -136,6 +144,7 @@ def compute_polar(designs: Sequence[BoatParams], make_engine, wind_speeds=POLAR_
     forward = dx * np.cos(heading) + dy * np.sin(heading) > 0.0
     speed = np.where(forward, np.hypot(dx, dy) / measure, 0.0)
     upwind = (dx * np.cos(wind_from) + dy * np.sin(wind_from)) / measure
+    course = np.abs(np.angle(np.exp(1j * (np.arctan2(dy, dx) - wind_from)))).reshape(D, S, A, K)
     speed = np.where(ok, speed, 0.0).reshape(D, S, A, K)
     upwind = np.where(ok, upwind, -np.inf).reshape(D, S, A, K)
     kbest = np.argmax(speed, axis=3)
@@ -143,7 +152,9 @@ def compute_polar(designs: Sequence[BoatParams], make_engine, wind_speeds=POLAR_
     heel_ok = (np.abs(ens.get("beta")) <= limit).reshape(D, S, A, K)
     capped = np.where(heel_ok, speed, -1.0)
     kcapped = np.where(heel_ok.any(axis=3), np.argmax(capped, axis=3), kbest)
-    return Polar(sail_table=sails[kcapped], vmg_up_sail=sails[np.argmax(upwind, axis=3)],
+    kup = np.argmax(upwind, axis=3)
+    return Polar(sail_table=sails[kcapped], vmg_up_sail=sails[kup],
+                 vmg_up_course=np.take_along_axis(course, kup[..., None], 3)[..., 0],
                  vmg_down_sail=sails[np.argmax(np.where(np.isfinite(upwind), -upwind, -np.inf), axis=3)],
                  designs=designs, wind_speeds=speeds, twa=twa, sails=sails,
                  speed=np.take_along_axis(speed, kbest[..., None], 3)[..., 0],
@@ -164,15 +175,17 @@ def _cache_dir() -> Path:
 def _cache_key(design: BoatParams, settings: AutopilotSettings, dt: float) -> str:
     payload = json.dumps({"boat": design.as_dict(), "k_p": settings.k_p, "k_d": settings.k_d, "dt": dt,
                           "grid": [POLAR_WIND_SPEEDS, TWA_DEG, AUTOPILOT_POLAR_GRID], "heel_limit": settings.heel_limit,
-                          "version": 7}, sort_keys=True)
+                          "version": 8}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:24]
 
 
 _memory: dict[str, PolarAngles] = {}
 
-AUTOPILOT_POLAR_GRID = {"sail_deg": tuple(range(0, 91, 10)), "duration": 120.0, "measure": 60.0}
-"""The autopilot's own polar is coarser than ``taichi-sail polar`` (sail angles 10 deg apart,
-shorter runs) so that a new design costs seconds, not minutes."""
+AUTOPILOT_POLAR_GRID = {"sail_deg": SAIL_DEG, "duration": 240.0, "measure": 120.0}
+"""The autopilot's own polar has shorter runs than ``taichi-sail polar`` so that a new design
+costs seconds, not minutes; the sail angles stay 5 deg apart (the best beat trim is a narrow
+optimum) and the runs long enough that the oscillating runs close to the wind do not win
+by luck (at 120 s with a 60 s window they set the 8 m/s beat angle to 50 deg)."""
 
 
 def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: AutopilotSettings | None = None,
@@ -192,7 +205,7 @@ def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: Autop
                 data = json.loads(path.read_text())
                 _memory[k] = PolarAngles(tuple(data["beat_angle"]), tuple(data["run_angle"]),
                                          tuple(map(tuple, data["sail"])), tuple(data["beat_sail"]),
-                                         tuple(data["run_sail"]))
+                                         tuple(data["run_sail"]), tuple(data["beat_course"]))
                 continue
             except (OSError, ValueError, KeyError):
                 pass
@@ -211,7 +224,9 @@ def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: Autop
                                                "run_angle": list(_memory[k].run_angle),
                                                "sail": [list(r) for r in _memory[k].sail],
                                                "beat_sail": list(_memory[k].beat_sail),
-                                               "run_sail": list(_memory[k].run_sail), "boat": d.as_dict()}))
+                                               "run_sail": list(_memory[k].run_sail),
+                                               "beat_course": list(_memory[k].beat_course),
+                                               "boat": d.as_dict()}))
                     os.replace(tmp, _cache_dir() / f"{k}.json")
                 except OSError:
                     pass  # a read-only home only costs recomputation

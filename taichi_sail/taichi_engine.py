@@ -22,6 +22,7 @@ import numpy as np
 
 from . import runtime
 from .autopilot import (
+    COURSE_COLUMN,
     N_TABLE_TWA,
     POLAR_WIND_SPEEDS,
     SAIL_COLUMN,
@@ -180,6 +181,7 @@ def _build_kernels():
     S = SETTING_INDEX
     NA = N_TABLE_TWA
     SAIL_COL = SAIL_COLUMN
+    COURSE_COL = COURSE_COLUMN
     WEAR_END = WEAR_DONE
     TWA_STEP = math.radians(TABLE_TWA_STEP_DEG)
 
@@ -266,12 +268,13 @@ def _build_kernels():
                             run = polar_angle(d, polar, NW, tws)
                             hyst = settings[S["tack_hysteresis"]]
                             new_zone = 0
+                            lay = ti.max(polar_angle(d, polar, COURSE_COL, tws), beat)
                             if zn == 1:
-                                new_zone = 1 if ti.abs(r) < beat + hyst else 0
+                                new_zone = 1 if ti.abs(r) < lay + hyst else 0
                             elif zn == 2:
                                 new_zone = 2 if ti.abs(r) > run - hyst else 0
                             else:
-                                if ti.abs(r) < beat:
+                                if ti.abs(r) < lay:
                                     new_zone = 1
                                 elif ti.abs(r) > run:
                                     new_zone = 2
@@ -280,7 +283,7 @@ def _build_kernels():
                                 side = 1 if wrap(s[4] - wind_from) >= 0.0 else -1
                             angle = beat if new_zone == 1 else run
                             other = -side * r
-                            on_layline = other >= angle - hyst
+                            on_layline = other >= lay - hyst
                             if new_zone == 2:
                                 if other < 0.0:
                                     other += 2.0 * PI
@@ -295,6 +298,7 @@ def _build_kernels():
                                         wear = -1 if wrap(wind_from + side * angle - s[4]) >= 0.0 else 1
                                 else:
                                     n_gybes += 1
+                            pinned = 0
                             if new_zone == 0:
                                 side = 1 if r >= 0.0 else -1
                                 speed = vel.norm()
@@ -306,12 +310,13 @@ def _build_kernels():
                                 twa = wrap(heading - wind_from)
                                 if ti.abs(twa) < beat:
                                     heading = wind_from + (1.0 if twa >= 0.0 else -1.0) * beat
+                                    pinned = 1
                             else:
                                 heading = wind_from + side * angle
                             zn = new_zone
                             twa_h = wrap(s[4] - wind_from)
                             mag = table_sail(d, polar, tws, ti.abs(twa_h))
-                            if new_zone == 1:
+                            if new_zone == 1 or pinned == 1:
                                 mag = polar_angle(d, polar, 2 * NW, tws)
                             elif new_zone == 2:
                                 mag = polar_angle(d, polar, 3 * NW, tws)

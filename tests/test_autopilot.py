@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from taichi_sail.autopilot import DEFAULT_ANGLES, MODE_TARGET, AutopilotSettings
+from taichi_sail.autopilot import DEFAULT_ANGLES, MODE_TARGET, AutopilotSettings, PolarAngles
 from taichi_sail.engine import ARRIVED, RUNNING, EnsembleSetup
 from taichi_sail.numpy_engine import NumpyEnsemble
 from taichi_sail.params import BoatParams, WindParams
@@ -18,7 +18,14 @@ def _targets(n_dirs=8, dist=300.0):
     return dist * np.cos(ang), dist * np.sin(ang)
 
 
-def test_taichi_autopilot_matches_numpy_lane_by_lane(ti_cpu):
+# with a beat course well beyond the beat angle (a boat with much leeway, like the reference
+# boat): the laylines, the zone edges and the beat trim of a pinned reach take other branches
+LEEWAY_ANGLES = PolarAngles(beat_angle=(math.radians(55.0),) * 5, run_angle=(math.radians(150.0),) * 5,
+                            beat_course=(math.radians(80.0),) * 5)
+
+
+@pytest.mark.parametrize("angles", [DEFAULT_ANGLES, LEEWAY_ANGLES], ids=["no-leeway", "leeway"])
+def test_taichi_autopilot_matches_numpy_lane_by_lane(ti_cpu, angles):
     from taichi_sail.taichi_engine import TaichiEnsemble
 
     tx, ty = _targets()
@@ -26,7 +33,7 @@ def test_taichi_autopilot_matches_numpy_lane_by_lane(ti_cpu):
     setup = EnsembleSetup.build(8, boats, [WindParams(6 + i % 3, 1.0, 0.2) for i in range(8)], seed=5)
     engines = [NumpyEnsemble(setup), TaichiEnsemble(setup)]
     for e in engines:
-        e.set_polar_angles(DEFAULT_ANGLES)
+        e.set_polar_angles(angles)
         e.set_autopilot(True, tx, ty)
         e.advance(100)  # 2 s: rudder, sail table, wind estimate, zones all exercised
     a, b = (e.snapshot() for e in engines)
