@@ -79,6 +79,9 @@ class AutopilotSettings:
         make the course over ground point at the target.
     wear_instead_of_tack : 1 to change tack by turning through downwind (wearing), 0 to turn
         through the wind; this boat stalls head to wind, so 1 is the default.
+    beat_corridor : while beating, also tack once the target lies this far (m) across the wind
+        on the other side: when the laylines are far off (a boat that hardly gains to windward)
+        the legs stay bounded.
     """
 
     k_p: float = 1.2
@@ -91,13 +94,14 @@ class AutopilotSettings:
     arrival_radius: float = 10.0
     max_leeway_correction: float = math.radians(15.0)
     wear_instead_of_tack: float = 1.0
+    beat_corridor: float = 1000.0
 
     def __post_init__(self):
         bounds = {"k_p": (0.0, 20.0), "k_d": (0.0, 50.0), "wind_time_constant": (0.01, 600.0),
                   "tack_hysteresis": (0.0, 0.5), "min_tack_interval": (0.0, 600.0),
                   "heel_limit": (0.0, math.pi / 2), "heel_ease": (0.0, 100.0),
                   "arrival_radius": (0.1, 1000.0), "max_leeway_correction": (0.0, 1.0),
-                  "wear_instead_of_tack": (0.0, 1.0)}
+                  "wear_instead_of_tack": (0.0, 1.0), "beat_corridor": (1.0, 1e5)}
         for f in fields(self):
             low, high = bounds[f.name]
             object.__setattr__(self, f.name, check_real(f.name, getattr(self, f.name), low, high))
@@ -241,7 +245,8 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     # the target's angle from the wind on the other side: it grows toward the course made good
     # while beating and shrinks toward D while running; tack or gybe on reaching that layline
     other = -side * r
-    on_layline = np.where(new_zone == ZONE_BEAT, other >= lay - hyst,
+    across = np.hypot(q["target_x"] - x, q["target_y"] - y) * np.sin(other)
+    on_layline = np.where(new_zone == ZONE_BEAT, (other >= lay - hyst) | (across >= s[SETTING_INDEX["beat_corridor"]]),
                           np.mod(other, 2.0 * math.pi) <= angle + hyst)
     turn = target & (new_zone != ZONE_DIRECT) & may_turn & on_layline & ~entering
     side = np.where(turn, -side, side)
@@ -266,6 +271,14 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     direct = np.where(pinned, wind_from + np.where(direct_twa >= 0.0, 1.0, -1.0) * beat, direct)
     heading = np.where(new_zone == ZONE_DIRECT, direct, wind_from + side * angle)
     heading = np.where(target, heading, q["heading_setpoint"])
+    if s[SETTING_INDEX["wear_instead_of_tack"]] > 0.5:
+        # any big turn whose short way crosses head to wind goes round through downwind instead
+        # (the start, a zone change): from rest or slow, this boat stalls in irons
+        short = wrap(heading - alpha)
+        twa_now = wrap(alpha - wind_from)
+        crosses = (twa_now * (twa_now + short) < 0.0) & (np.abs(short) > math.pi / 2)
+        q["wearing"] = np.where(target & active & (q["wearing"] == 0) & crosses, np.where(short >= 0.0, -1, 1),
+                                q["wearing"])
     # --- rudder: PD on heading ---
     # feed-forward: a rudder aligned with the flow past the stern (the leeway) makes no yaw moment
     leeway = np.where(speed > 0.3, wrap(course - alpha), 0.0)

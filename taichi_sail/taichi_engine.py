@@ -283,7 +283,8 @@ def _build_kernels():
                                 side = 1 if wrap(s[4] - wind_from) >= 0.0 else -1
                             angle = beat if new_zone == 1 else run
                             other = -side * r
-                            on_layline = other >= lay - hyst
+                            on_layline = (other >= lay - hyst
+                                          or to_target.norm() * ti.sin(other) >= settings[S["beat_corridor"]])
                             if new_zone == 2:
                                 if other < 0.0:
                                     other += 2.0 * PI
@@ -314,6 +315,12 @@ def _build_kernels():
                             else:
                                 heading = wind_from + side * angle
                             zn = new_zone
+                            if wear == 0 and settings[S["wear_instead_of_tack"]] > 0.5:
+                                # a big turn whose short way crosses head to wind goes round through downwind
+                                short = wrap(heading - s[4])
+                                twa_now = wrap(s[4] - wind_from)
+                                if twa_now * (twa_now + short) < 0.0 and ti.abs(short) > PI / 2.0:
+                                    wear = -1 if short >= 0.0 else 1
                             twa_h = wrap(s[4] - wind_from)
                             mag = table_sail(d, polar, tws, ti.abs(twa_h))
                             if new_zone == 1 or pinned == 1:
