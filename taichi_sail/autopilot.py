@@ -82,6 +82,9 @@ class AutopilotSettings:
     beat_corridor : while beating, also tack once the target lies this far (m) across the wind
         on the other side: when the laylines are far off (a boat that hardly gains to windward)
         the legs stay bounded.
+    final_approach : within this distance (m) of a target it can fetch the boat steers straight
+        at it, also where it would otherwise run on a gybe angle (a boat at 8 m/s on its gybe
+        angle passed 10.4 m from the target, then turned hard, crash-gybed and capsized).
     """
 
     k_p: float = 1.2
@@ -95,13 +98,15 @@ class AutopilotSettings:
     max_leeway_correction: float = math.radians(15.0)
     wear_instead_of_tack: float = 1.0
     beat_corridor: float = 1000.0
+    final_approach: float = 50.0
 
     def __post_init__(self):
         bounds = {"k_p": (0.0, 20.0), "k_d": (0.0, 50.0), "wind_time_constant": (0.01, 600.0),
                   "tack_hysteresis": (0.0, 0.5), "min_tack_interval": (0.0, 600.0),
                   "heel_limit": (0.0, math.pi / 2), "heel_ease": (0.0, 100.0),
                   "arrival_radius": (0.1, 1000.0), "max_leeway_correction": (0.0, 1.0),
-                  "wear_instead_of_tack": (0.0, 1.0), "beat_corridor": (1.0, 1e5)}
+                  "wear_instead_of_tack": (0.0, 1.0), "beat_corridor": (1.0, 1e5),
+                  "final_approach": (0.0, 1e4)}
         for f in fields(self):
             low, high = bounds[f.name]
             object.__setattr__(self, f.name, check_real(f.name, getattr(self, f.name), low, high))
@@ -236,6 +241,8 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     new_zone = np.where(zone == ZONE_BEAT, np.where(abs_r < lay + hyst, ZONE_BEAT, ZONE_DIRECT),
                np.where(zone == ZONE_RUN, np.where(abs_r > run - hyst, ZONE_RUN, ZONE_DIRECT),
                np.where(abs_r < lay, ZONE_BEAT, np.where(abs_r > run, ZONE_RUN, ZONE_DIRECT))))
+    near = np.hypot(q["target_x"] - x, q["target_y"] - y) < s[SETTING_INDEX["final_approach"]]
+    new_zone = np.where(near & (new_zone == ZONE_RUN), ZONE_DIRECT, new_zone)
     heading_side = np.where(wrap(alpha - wind_from) >= 0.0, 1, -1)
     side = q["tack_side"]
     entering = (new_zone != zone) & (new_zone != ZONE_DIRECT)

@@ -278,6 +278,8 @@ def _build_kernels():
                                     new_zone = 1
                                 elif ti.abs(r) > run:
                                     new_zone = 2
+                            if new_zone == 2 and to_target.norm() < settings[S["final_approach"]]:
+                                new_zone = 0  # close to the target: straight at it
                             entering = new_zone != zn and new_zone != 0
                             if entering:
                                 side = 1 if wrap(s[4] - wind_from) >= 0.0 else -1
