@@ -130,3 +130,48 @@ def test_set_autopilot_refuses_far_target(ti_cpu):
     e = NumpyEnsemble(EnsembleSetup.build(2))
     with pytest.raises(ParameterError, match="target"):
         e.set_autopilot(True, 2000.0, 0.0)
+
+
+def _one_decision(engine_cls, heading, course, speed, r, distance, zone, side):
+    """One step of the autopilot for boats in steady 8 m/s wind, each set up mid-manoeuvre:
+    heading and course (rad from the wind), speed m/s, the target at angle r (rad from the
+    wind) and ``distance`` m, in ``zone`` on ``side``. Returns the snapshot after the step."""
+    n = len(r)
+    e = engine_cls(EnsembleSetup.build(n, wind=WindParams(8, 0, 0)))
+    e.set_polar_angles(LEEWAY_ANGLES)
+    e.set("alpha", np.full(n, WIND_FROM + heading))
+    e.set("vx", np.full(n, speed * math.cos(WIND_FROM + course)))
+    e.set("vy", np.full(n, speed * math.sin(WIND_FROM + course)))
+    a = WIND_FROM + np.asarray(r)
+    e.set_autopilot(True, np.asarray(distance) * np.cos(a), np.asarray(distance) * np.sin(a))
+    e.set("zone", np.full(n, zone, dtype=np.int32))
+    e.set("tack_side", np.full(n, side, dtype=np.int32))
+    e.advance(1)
+    return e.snapshot()
+
+
+@pytest.mark.parametrize("engine", ["numpy", "taichi"])
+def test_beat_laylines_are_drawn_with_the_course_made_good(ti_cpu, engine):
+    """Beat angle 55 deg but course made good 80 deg (leeway 25 deg): a boat on a beat tacks
+    once the target lies 77 deg (80 - 3) on the other side, not at 52 deg (55 - 3), where
+    the tack would leave it short of the target by the leeway."""
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
+    r = -np.radians([55.0, 70.0, 78.0, 81.0])
+    s = _one_decision(cls, math.radians(55), math.radians(80), 2.0, r, 300.0, zone=1, side=1)
+    np.testing.assert_array_equal(s["tacks"], [0, 0, 1, 1])
+    np.testing.assert_array_equal(s["tack_side"], [1, 1, -1, -1])
+    np.testing.assert_array_equal(s["zone"], [1, 1, 1, 1])
+
+
+@pytest.mark.parametrize("engine", ["numpy", "taichi"])
+def test_final_approach_steers_straight_at_a_close_target(ti_cpu, engine):
+    """Running on the gybe angle (150 deg) with the target at 170 deg: within 50 m the boat
+    steers straight at it (zone direct), farther off it keeps running on its gybe."""
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
+    s = _one_decision(cls, math.radians(150), math.radians(150), 6.0, np.radians([170.0, 170.0]),
+                      np.array([40.0, 60.0]), zone=2, side=1)
+    np.testing.assert_array_equal(s["zone"], [0, 2])
