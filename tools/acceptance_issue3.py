@@ -57,7 +57,8 @@ def main():
         p50 = np.median(s["stop_time"][m][arrived]) if arrived.any() else float("nan")
         print(f"{45 * j:>18}  {np.mean(s1800['status'][m] == 1):12.2f}  {arrived.mean():11.2f}  "
               f"{np.mean(s['status'][m] == 2):8.2f}  {p50:6.0f}  "
-              f"{np.median(s['tacks'][m]):10.0f}  {np.mean(s['tacks'][m] >= 1):8.2f}  {np.median(s['gybes'][m]):10.0f}  {vmg:7.3f}")
+              f"{np.median(s['tacks'][m]):10.0f}  {np.mean(s['tacks'][m] >= 1):8.2f}  "
+              f"{np.median(s['gybes'][m]):10.0f}  {vmg:7.3f}")
 
 
 if __name__ == "__main__":
