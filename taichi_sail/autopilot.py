@@ -19,14 +19,19 @@ Every step, for a boat in MODE_TARGET:
    - |r| < C (the target cannot be fetched): beat, heading theta + s A on tack s;
      tack (s -> -s) once the target lies on the other tack's layline, ``-s r >= C - hysteresis``
      (drawn with the course, not the heading: a tack on a heading layline falls short by the
-     leeway and has to be repeated), never sooner than ``min_tack_interval`` after the last one;
+     leeway and has to be repeated), or once the target lies ``beat_corridor`` across the
+     wind on the other side, ``d sin(-s r) >= beat_corridor``; never sooner than
+     ``min_tack_interval`` after the last one;
    - |r| > D (dead downwind sailing is slower than gybing downwind): heading theta + s D,
-     gybing on the mirrored layline, ``(-s r) mod 2 pi <= D + hysteresis``;
+     gybing on the mirrored layline, ``(-s r) mod 2 pi <= D + hysteresis``; not within
+     ``final_approach`` of the target, where it steers straight at it (below);
    - otherwise steer the course over ground at the target: the bow points off the bearing
      by the leeway (heading minus course), at most ``max_leeway_correction``, and never
      closer to the wind than A (there the sail is trimmed as on a beat); s follows the side
      the wind is on.
    A boat leaving a beat or a run keeps its side; re-entering uses it again (no chatter).
+   With ``wear_instead_of_tack``, a change of tack, and any turn of over 90 deg whose short
+   way crosses head to wind, goes round through downwind (``wearing`` holds the direction).
 4. Rudder: the leeway angle as feed-forward (a rudder aligned with the flow past the stern
    makes no yaw moment; without it a heading is held only with a large standing error) plus
    PD on the heading error: ``gamma = wrap(course - alpha) - k_p wrap(h - alpha) + k_d alpha_dot``
