@@ -227,7 +227,9 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     tws = np.hypot(ex, ey)
     # --- desired heading ---
     target = mode == MODE_TARGET
-    bearing = np.arctan2(q["target_y"] - y, q["target_x"] - x)
+    to_x, to_y = q["target_x"] - x, q["target_y"] - y
+    bearing = np.arctan2(to_y, to_x)
+    distance = np.hypot(to_x, to_y)
     r = wrap(bearing - wind_from)
     n = len(POLAR_WIND_SPEEDS)
     speeds = np.asarray(POLAR_WIND_SPEEDS)
@@ -235,18 +237,21 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     idx = np.clip(np.searchsorted(speeds, tws) - 1, 0, n - 2)
     frac = np.clip((tws - speeds[idx]) / (speeds[idx + 1] - speeds[idx]), 0.0, 1.0)
     rows = np.arange(ens.n_boats)
-    beat = table[rows, idx] + frac * (table[rows, idx + 1] - table[rows, idx])
-    run = table[rows, n + idx] + frac * (table[rows, n + idx + 1] - table[rows, n + idx])
-    course_col = COURSE_COLUMN
-    lay = np.maximum(table[rows, course_col + idx] + frac * (table[rows, course_col + idx + 1]
-                                                             - table[rows, course_col + idx]), beat)
+
+    def at_speed(column):
+        """A per-wind-speed row of the polar table starting at ``column``, at the estimated wind speed."""
+        return table[rows, column + idx] + frac * (table[rows, column + idx + 1] - table[rows, column + idx])
+
+    beat = at_speed(0)
+    run = at_speed(n)
+    lay = np.maximum(at_speed(COURSE_COLUMN), beat)
     hyst = s[SETTING_INDEX["tack_hysteresis"]]
     zone = q["zone"]
     abs_r = np.abs(r)
     new_zone = np.where(zone == ZONE_BEAT, np.where(abs_r < lay + hyst, ZONE_BEAT, ZONE_DIRECT),
                np.where(zone == ZONE_RUN, np.where(abs_r > run - hyst, ZONE_RUN, ZONE_DIRECT),
                np.where(abs_r < lay, ZONE_BEAT, np.where(abs_r > run, ZONE_RUN, ZONE_DIRECT))))
-    near = np.hypot(q["target_x"] - x, q["target_y"] - y) < s[SETTING_INDEX["final_approach"]]
+    near = distance < s[SETTING_INDEX["final_approach"]]
     new_zone = np.where(near & (new_zone == ZONE_RUN), ZONE_DIRECT, new_zone)
     heading_side = np.where(wrap(alpha - wind_from) >= 0.0, 1, -1)
     side = q["tack_side"]
@@ -257,7 +262,7 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     # the target's angle from the wind on the other side: it grows toward the course made good
     # while beating and shrinks toward D while running; tack or gybe on reaching that layline
     other = -side * r
-    across = np.hypot(q["target_x"] - x, q["target_y"] - y) * np.sin(other)
+    across = distance * np.sin(other)
     on_layline = np.where(new_zone == ZONE_BEAT, (other >= lay - hyst) | (across >= s[SETTING_INDEX["beat_corridor"]]),
                           np.mod(other, 2.0 * math.pi) <= angle + hyst)
     turn = target & (new_zone != ZONE_DIRECT) & may_turn & on_layline & ~entering
@@ -318,8 +323,8 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     lo = cell(idx, j) + g * (cell(idx, j + 1) - cell(idx, j))
     hi = cell(idx + 1, j) + g * (cell(idx + 1, j + 1) - cell(idx + 1, j))
     magnitude = lo + frac * (hi - lo)
-    beat_sail = table[rows, 2 * n + idx] + frac * (table[rows, 2 * n + idx + 1] - table[rows, 2 * n + idx])
-    run_sail = table[rows, 3 * n + idx] + frac * (table[rows, 3 * n + idx + 1] - table[rows, 3 * n + idx])
+    beat_sail = at_speed(2 * n)
+    run_sail = at_speed(3 * n)
     # pointing as high as the boat goes: trim as on a beat (the max-speed sail sags off to leeward)
     magnitude = np.where((new_zone == ZONE_BEAT) | pinned, beat_sail,
                          np.where(new_zone == ZONE_RUN, run_sail, magnitude))

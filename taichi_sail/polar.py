@@ -20,7 +20,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .autopilot import POLAR_WIND_SPEEDS, TABLE_TWA_STEP_DEG, AutopilotSettings, PolarAngles
+from .autopilot import POLAR_WIND_SPEEDS, TABLE_TWA_STEP_DEG, AutopilotSettings, PolarAngles, wrap
 from .engine import DEFAULT_DT, RUNNING, EnsembleSetup
 from .params import BoatParams, WindParams
 
@@ -144,7 +144,7 @@ def compute_polar(designs: Sequence[BoatParams], make_engine, wind_speeds=POLAR_
     forward = dx * np.cos(heading) + dy * np.sin(heading) > 0.0
     speed = np.where(forward, np.hypot(dx, dy) / measure, 0.0)
     upwind = (dx * np.cos(wind_from) + dy * np.sin(wind_from)) / measure
-    course = np.abs(np.angle(np.exp(1j * (np.arctan2(dy, dx) - wind_from)))).reshape(D, S, A, K)
+    course = np.abs(wrap(np.arctan2(dy, dx) - wind_from)).reshape(D, S, A, K)
     speed = np.where(ok, speed, 0.0).reshape(D, S, A, K)
     upwind = np.where(ok, upwind, -np.inf).reshape(D, S, A, K)
     kbest = np.argmax(speed, axis=3)

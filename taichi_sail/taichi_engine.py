@@ -262,6 +262,7 @@ def _build_kernels():
                             wind_from = ti.atan2(-est[1], -est[0])
                             tws = est.norm()
                             to_target = tgt - vec2(s[0], s[1])
+                            dist = to_target.norm()
                             bearing = ti.atan2(to_target[1], to_target[0])
                             r = wrap(bearing - wind_from)
                             beat = polar_angle(d, polar, 0, tws)
@@ -278,7 +279,7 @@ def _build_kernels():
                                     new_zone = 1
                                 elif ti.abs(r) > run:
                                     new_zone = 2
-                            if new_zone == 2 and to_target.norm() < settings[S["final_approach"]]:
+                            if new_zone == 2 and dist < settings[S["final_approach"]]:
                                 new_zone = 0  # close to the target: straight at it
                             entering = new_zone != zn and new_zone != 0
                             if entering:
@@ -286,7 +287,7 @@ def _build_kernels():
                             angle = beat if new_zone == 1 else run
                             other = -side * r
                             on_layline = (other >= lay - hyst
-                                          or to_target.norm() * ti.sin(other) >= settings[S["beat_corridor"]])
+                                          or dist * ti.sin(other) >= settings[S["beat_corridor"]])
                             if new_zone == 2:
                                 if other < 0.0:
                                     other += 2.0 * PI
