@@ -21,7 +21,12 @@ Every step, for a boat in MODE_TARGET:
      (drawn with the course, not the heading: a tack on a heading layline falls short by the
      leeway and has to be repeated), or once the target lies ``beat_corridor`` across the
      wind on the other side, ``d sin(-s r) >= beat_corridor``; never sooner than
-     ``min_tack_interval`` after the last one;
+     ``min_tack_interval`` after the last one. Shooting (ZONE_SHOOT, part of the beat): within
+     ``final_approach`` of the target, with the target on the tack's side (s r > 0),
+     ``d <= shoot_coast v^2`` and ``d cos r - radius <= shoot_reach v^2`` (v the boat speed),
+     the bow luffs up to theta + s ``pinch_angle`` and the momentum carries the boat to
+     windward; it goes on, without tacking, until the target crosses the wind, the boat
+     leaves ``final_approach`` or slows to ``SHOOT_END_SPEED``;
    - |r| > D (dead downwind sailing is slower than gybing downwind): heading theta + s D,
      gybing on the mirrored layline, ``(-s r) mod 2 pi <= D + hysteresis``; not within
      ``final_approach`` of the target, where it steers straight at it (below);
@@ -90,6 +95,14 @@ class AutopilotSettings:
     final_approach : within this distance (m) of a target it can fetch the boat steers straight
         at it, also where it would otherwise run on a gybe angle (a boat at 8 m/s on its gybe
         angle passed 10.4 m from the target, then turned hard, crash-gybed and capsized).
+    shoot_reach : how far to windward, m per (m/s)^2 of boat speed, the boat's momentum carries it
+        when it luffs up from a beat (measured: 12.9 m from 2.9 m/s, i.e. 1.55). Within
+        ``final_approach`` of a target it cannot fetch, on its side of the wind and at most
+        ``shoot_reach v^2`` to windward of the arrival circle, the boat "shoots" it: luffs up to
+        ``pinch_angle`` and does not tack.
+    shoot_coast : how far, m per (m/s)^2, the boat coasts along its track while shooting (measured:
+        34 m from 2.9 m/s, i.e. 4.0); it shoots only targets within ``shoot_coast v^2``.
+    pinch_angle : the true wind angle, rad, of the bow while shooting.
     """
 
     k_p: float = 1.2
@@ -104,6 +117,9 @@ class AutopilotSettings:
     wear_instead_of_tack: float = 1.0
     beat_corridor: float = 1000.0
     final_approach: float = 50.0
+    shoot_reach: float = 1.2
+    shoot_coast: float = 3.5
+    pinch_angle: float = math.radians(45.0)
 
     def __post_init__(self):
         bounds = {"k_p": (0.0, 20.0), "k_d": (0.0, 50.0), "wind_time_constant": (0.01, 600.0),
@@ -111,7 +127,8 @@ class AutopilotSettings:
                   "heel_limit": (0.0, math.pi / 2), "heel_ease": (0.0, 100.0),
                   "arrival_radius": (0.1, 1000.0), "max_leeway_correction": (0.0, 1.0),
                   "wear_instead_of_tack": (0.0, 1.0), "beat_corridor": (1.0, 1e5),
-                  "final_approach": (0.0, 1e4)}
+                  "final_approach": (0.0, 1e4), "shoot_reach": (0.0, 100.0), "shoot_coast": (0.0, 100.0),
+                  "pinch_angle": (0.1, math.pi / 2)}
         for f in fields(self):
             low, high = bounds[f.name]
             object.__setattr__(self, f.name, check_real(f.name, getattr(self, f.name), low, high))
@@ -178,7 +195,7 @@ def wrap(angle):
     return (np.asarray(angle) + math.pi) % (2.0 * math.pi) - math.pi
 
 
-ZONE_DIRECT, ZONE_BEAT, ZONE_RUN = 0, 1, 2
+ZONE_DIRECT, ZONE_BEAT, ZONE_RUN, ZONE_SHOOT = 0, 1, 2, 3
 
 AUTOPILOT_FLOATS = ("target_x", "target_y", "arrival_radius", "heading_setpoint", "last_tack_time",
                     "wind_est_x", "wind_est_y", "path_length", "max_heel")
@@ -190,6 +207,9 @@ AUTOPILOT_INTS = ("mode", "tack_side", "tacks", "gybes", "zone", "wearing")
 """Per-boat autopilot integers: MODE_*, the side of the wind the course lies on (+1: heading
 counter-clockwise of the direction the wind comes from, -1: clockwise), tacks and gybes made, ZONE_*,
 and the turn direction (+1 counter-clockwise, -1 clockwise, 0 none) while changing tack through downwind."""
+
+SHOOT_END_SPEED = 0.5
+"""A shoot ends when the boat has slowed to this, m/s."""
 
 WEAR_DONE = math.radians(20.0)
 """A change of tack through downwind ends within this of the new heading, rad."""
@@ -247,6 +267,8 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     lay = np.maximum(at_speed(COURSE_COLUMN), beat)
     hyst = s[SETTING_INDEX["tack_hysteresis"]]
     zone = q["zone"]
+    was_shooting = zone == ZONE_SHOOT
+    zone = np.where(was_shooting, ZONE_BEAT, zone)  # a shoot is part of a beat for the zone rules
     abs_r = np.abs(r)
     new_zone = np.where(zone == ZONE_BEAT, np.where(abs_r < lay + hyst, ZONE_BEAT, ZONE_DIRECT),
                np.where(zone == ZONE_RUN, np.where(abs_r > run - hyst, ZONE_RUN, ZONE_DIRECT),
@@ -265,7 +287,14 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     across = distance * np.sin(other)
     on_layline = np.where(new_zone == ZONE_BEAT, (other >= lay - hyst) | (across >= s[SETTING_INDEX["beat_corridor"]]),
                           np.mod(other, 2.0 * math.pi) <= angle + hyst)
-    turn = target & (new_zone != ZONE_DIRECT) & may_turn & on_layline & ~entering
+    speed = np.hypot(vx, vy)
+    # a target just to windward, close, on this side: luff up and let the momentum carry the boat
+    # there; once started, the shoot goes on while the target stays on this side and the boat moves
+    may_shoot = target & (new_zone == ZONE_BEAT) & near & (side * r > 0.0)
+    starts = ((distance <= s[SETTING_INDEX["shoot_coast"]] * speed * speed)
+              & (distance * np.cos(r) - q["arrival_radius"] <= s[SETTING_INDEX["shoot_reach"]] * speed * speed))
+    shooting = may_shoot & np.where(was_shooting, speed > SHOOT_END_SPEED, starts)
+    turn = target & (new_zone != ZONE_DIRECT) & may_turn & on_layline & ~entering & ~shooting
     side = np.where(turn, -side, side)
     tack = turn & (new_zone == ZONE_BEAT)
     if s[SETTING_INDEX["wear_instead_of_tack"]] > 0.5:
@@ -276,8 +305,7 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     q["gybes"] = q["gybes"] + (turn & (new_zone == ZONE_RUN))
     q["last_tack_time"] = np.where(turn, t, q["last_tack_time"])
     q["tack_side"] = np.where(target, np.where(new_zone == ZONE_DIRECT, np.where(r >= 0.0, 1, -1), side), side)
-    q["zone"] = np.where(target, new_zone, zone)
-    speed = np.hypot(vx, vy)
+    q["zone"] = np.where(target, np.where(shooting, ZONE_SHOOT, new_zone), q["zone"])
     course = np.where(speed > 0.3, np.arctan2(vy, vx), alpha)
     # steering straight at the target aims the course over ground, not the bow, at it (leeway)
     direct = bearing + np.clip(wrap(alpha - course), -s[SETTING_INDEX["max_leeway_correction"]],
@@ -286,7 +314,8 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     direct_twa = wrap(direct - wind_from)
     pinned = (new_zone == ZONE_DIRECT) & (np.abs(direct_twa) < beat)
     direct = np.where(pinned, wind_from + np.where(direct_twa >= 0.0, 1.0, -1.0) * beat, direct)
-    heading = np.where(new_zone == ZONE_DIRECT, direct, wind_from + side * angle)
+    beat_heading = wind_from + side * np.where(shooting, s[SETTING_INDEX["pinch_angle"]], angle)
+    heading = np.where(new_zone == ZONE_DIRECT, direct, beat_heading)
     heading = np.where(target, heading, q["heading_setpoint"])
     if s[SETTING_INDEX["wear_instead_of_tack"]] > 0.5:
         # any big turn whose short way crosses head to wind goes round through downwind instead

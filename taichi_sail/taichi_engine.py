@@ -27,6 +27,7 @@ from .autopilot import (
     POLAR_WIND_SPEEDS,
     SAIL_COLUMN,
     SETTING_INDEX,
+    SHOOT_END_SPEED,
     TABLE_TWA_STEP_DEG,
     WEAR_DONE,
     AutopilotSettings,
@@ -269,6 +270,9 @@ def _build_kernels():
                             run = polar_angle(d, polar, NW, tws)
                             hyst = settings[S["tack_hysteresis"]]
                             new_zone = 0
+                            was_shooting = zn == 3
+                            if was_shooting:
+                                zn = 1  # a shoot is part of a beat for the zone rules
                             lay = ti.max(polar_angle(d, polar, COURSE_COL, tws), beat)
                             if zn == 1:
                                 new_zone = 1 if ti.abs(r) < lay + hyst else 0
@@ -292,8 +296,18 @@ def _build_kernels():
                                 if other < 0.0:
                                     other += 2.0 * PI
                                 on_layline = other <= angle + hyst
+                            speed = vel.norm()
+                            shooting = 0
+                            if new_zone == 1 and dist < settings[S["final_approach"]] and side * r > 0.0:
+                                # luff up and let the momentum carry the boat there (autopilot.numpy_autopilot)
+                                if was_shooting:
+                                    shooting = 1 if speed > SHOOT_END_SPEED else 0
+                                elif (dist <= settings[S["shoot_coast"]] * speed * speed
+                                      and dist * ti.cos(r) - arrival_radius[i]
+                                      <= settings[S["shoot_reach"]] * speed * speed):
+                                    shooting = 1
                             if (new_zone != 0 and not entering and t - last_turn >= settings[S["min_tack_interval"]]
-                                    and on_layline):
+                                    and on_layline and shooting == 0):
                                 side = -side
                                 last_turn = t
                                 if new_zone == 1:
@@ -305,7 +319,6 @@ def _build_kernels():
                             pinned = 0
                             if new_zone == 0:
                                 side = 1 if r >= 0.0 else -1
-                                speed = vel.norm()
                                 course = s[4]
                                 if speed > 0.3:
                                     course = ti.atan2(vel[1], vel[0])
@@ -315,9 +328,11 @@ def _build_kernels():
                                 if ti.abs(twa) < beat:
                                     heading = wind_from + (1.0 if twa >= 0.0 else -1.0) * beat
                                     pinned = 1
+                            elif shooting == 1:
+                                heading = wind_from + side * settings[S["pinch_angle"]]
                             else:
                                 heading = wind_from + side * angle
-                            zn = new_zone
+                            zn = 3 if shooting == 1 else new_zone
                             if wear == 0 and settings[S["wear_instead_of_tack"]] > 0.5:
                                 # a big turn whose short way crosses head to wind goes round through downwind
                                 short = wrap(heading - s[4])

@@ -175,3 +175,39 @@ def test_final_approach_steers_straight_at_a_close_target(ti_cpu, engine):
     s = _one_decision(cls, math.radians(150), math.radians(150), 6.0, np.radians([170.0, 170.0]),
                       np.array([40.0, 60.0]), zone=2, side=1)
     np.testing.assert_array_equal(s["zone"], [0, 2])
+
+
+# the reference boat's polar, in round numbers: beat 75 deg, course made good 90 deg, sail 35 deg
+REFERENCE_LIKE_ANGLES = PolarAngles(beat_angle=(math.radians(75.0),) * 5, run_angle=(math.radians(150.0),) * 5,
+                                    beat_sail=(math.radians(35.0),) * 5, beat_course=(math.radians(90.0),) * 5)
+
+
+@pytest.mark.parametrize("engine", ["numpy", "taichi"])
+def test_boat_shoots_a_target_just_to_windward(ti_cpu, engine):
+    """Beating at full speed (about 3 m/s, steady 8 m/s wind) toward a target 40 m on and 17 m to
+    windward of its course: on the beat it would pass 17 m off (radius 10 m). Shooting (luffing
+    up, the momentum carrying the boat to windward) reaches it; with shooting off it misses."""
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
+    results = {}
+    for label, settings in (("shoot", AutopilotSettings()), ("no shoot", AutopilotSettings(shoot_coast=0.0))):
+        e = cls(EnsembleSetup.build(1, wind=WindParams(8, 0, 0)), settings=settings)
+        e.set_polar_angles(REFERENCE_LIKE_ANGLES)
+        e.set_autopilot(True, 1000.0 * math.cos(WIND_FROM), 1000.0 * math.sin(WIND_FROM))
+        e.advance(int(round(90.0 / e.dt)))
+        s = e.snapshot()
+        course = math.atan2(s["vy"][0], s["vx"][0])
+        upwind = (math.cos(WIND_FROM), math.sin(WIND_FROM))
+        tx = s["x"][0] + 40.0 * math.cos(course) + 17.0 * upwind[0]
+        ty = s["y"][0] + 40.0 * math.sin(course) + 17.0 * upwind[1]
+        assert math.hypot(s["vx"][0], s["vy"][0]) > 2.5
+        e.set_autopilot(True, tx, ty)
+        closest = math.inf
+        for _ in range(40):
+            e.advance(int(round(1.0 / e.dt)))
+            s = e.snapshot()
+            closest = min(closest, math.hypot(tx - s["x"][0], ty - s["y"][0]))
+        results[label] = (s["status"][0], closest)
+    assert results["shoot"][0] == ARRIVED, results
+    assert results["no shoot"][0] == RUNNING and results["no shoot"][1] > 12.0, results
