@@ -1,27 +1,57 @@
 """Issue 3 acceptance run: targets 300 m away in 8 directions, 256 boats each, wind 8/1/0.2.
 
-Usage: .venv/bin/python tools/acceptance_issue3.py [--boats 256] [--duration 3600]
+Usage: .venv/bin/python tools/acceptance_issue3.py [--boats 256] [--duration 3600] [--setting NAME=VALUE ...]
 Prints, per direction: share arrived by 1800 s and by the end, median arrival, tacks, VMG toward
-the target, and the polar's best upwind VMG for comparison.
+the target, and the polar's best upwind VMG for comparison. ``--setting`` overrides an
+AutopilotSettings field (SI units), e.g. ``--setting shoot_coast=0`` turns shooting off.
+
+The directions are measured from the wind's long-run mean direction: the mean over all boats and
+over the whole run. Not from the mean at t = 0: the wind model's phases phi_k = 2 pi r2 / r1 are
+not uniform (small phases are more likely), so at t = 0 the boats' winds lean 4.5 deg (sigma 0.2
+rad) to one side on average, and that lean is gone within about 60 s (docs/model.md).
 """
 
 import argparse
 import math
 import time
+from dataclasses import fields
 
 import numpy as np
 
 from taichi_sail import runtime
+from taichi_sail.autopilot import AutopilotSettings
 from taichi_sail.engine import EnsembleSetup
 from taichi_sail.params import BoatParams, WindParams
 from taichi_sail.polar import autopilot_angles, compute_polar
+
+
+def long_run_wind_direction(ensemble, duration: float) -> float:
+    """The direction (rad, world frame) the wind comes from, averaged over every boat and over
+    0..duration s in 10 s steps."""
+    directions = []
+    for t in np.arange(0.0, duration + 1.0, 10.0):
+        w = ensemble.wind_at(float(t))
+        directions.append(np.arctan2(-w[:, 1], -w[:, 0]))
+    return float(np.unwrap(np.array(directions), axis=0).mean())
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--boats", type=int, default=256)
     ap.add_argument("--duration", type=float, default=3600.0)
+    ap.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE")
     args = ap.parse_args()
+    overrides = {}
+    for item in args.setting:
+        name, _, value = item.partition("=")
+        if name not in {f.name for f in fields(AutopilotSettings)}:
+            ap.error(f"--setting: unknown autopilot setting {name!r}; known: "
+                     + ", ".join(f.name for f in fields(AutopilotSettings)))
+        try:
+            overrides[name] = float(value)
+        except ValueError:
+            ap.error(f"--setting {name}: {value!r} is not a number")
+    settings = AutopilotSettings(**overrides)
     runtime.init("cpu", "f64")
     from taichi_sail.taichi_engine import TaichiEnsemble
 
@@ -32,9 +62,11 @@ def main():
           f"autopilot beat angle at 8 m/s {math.degrees(angles.beat_angle[2]):.0f} deg")
     n = 8 * args.boats
     setup = EnsembleSetup.build(n, wind=WindParams(8, 1, 0.2), seed=1)
-    e = TaichiEnsemble(setup)
+    e = TaichiEnsemble(setup, settings=settings)
+    wind_from = long_run_wind_direction(e, args.duration)
     w = e.wind_at(0.0)
-    wind_from = float(np.arctan2(-w[:, 1], -w[:, 0]).mean())
+    at_start = float(np.arctan2(-w[:, 1], -w[:, 0]).mean())
+    print(f"wind from {math.degrees(wind_from):.2f} deg (long-run mean; {math.degrees(at_start):.2f} deg at t = 0)")
     k = np.repeat(np.arange(8), args.boats)
     a = wind_from + k * np.pi / 4
     tx, ty = 300 * np.cos(a), 300 * np.sin(a)

@@ -1,6 +1,11 @@
 """Issue 3, steady wind: the autopilot's VMG toward a target 900 m dead upwind and one dead
 downwind at 4, 8 and 12 m/s (sigma 0), to compare with the polar's best VMGs.
 
+Two figures per run: the closing speed, (distance at the start - distance at the end) / time, and
+the speed made good along the wind (the polar's VMG): the boat's progress up or down the wind
+divided by the time. On a beat to a target 900 m upwind the boat is often 1,000 m across the wind
+at the end, which the closing speed counts against it and the polar's VMG does not.
+
 Usage: .venv/bin/python tools/steady_vmg_issue3.py [--distance 900]
 """
 
@@ -25,7 +30,7 @@ def main():
 
     angles = autopilot_angles([BoatParams()], TaichiEnsemble)[0]
     dist = args.distance
-    print("wind m/s  upwind VMG m/s (tacks)  downwind VMG m/s (gybes)")
+    print("wind m/s  upwind: closing  along wind (tacks)   downwind: closing  along wind (gybes)")
     for speed in (4.0, 8.0, 12.0):
         e = TaichiEnsemble(EnsembleSetup.build(2, wind=WindParams(speed, 0, 0)))
         e.set_polar_angles(angles)
@@ -37,8 +42,10 @@ def main():
         snap = e.snapshot()
         d = np.hypot(snap["target_x"] - snap["x"], snap["target_y"] - snap["y"])
         elapsed = np.where(snap["status"] == ARRIVED, snap["stop_time"], args.duration)
-        vmg = (dist - d) / elapsed
-        print(f"{speed:8.0f}  {vmg[0]:14.3f} ({snap['tacks'][0]})  {vmg[1]:16.3f} ({snap['gybes'][1]})")
+        closing = (dist - d) / elapsed
+        along = np.array([snap["x"][0] * c + snap["y"][0] * s, -(snap["x"][1] * c + snap["y"][1] * s)]) / elapsed
+        print(f"{speed:8.0f}  {closing[0]:15.3f}  {along[0]:10.3f} ({snap['tacks'][0]})"
+              f"  {closing[1]:17.3f}  {along[1]:10.3f} ({snap['gybes'][1]})")
 
 
 if __name__ == "__main__":
