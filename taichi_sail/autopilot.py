@@ -10,7 +10,8 @@ rate, heel beta, and the apparent wind at the masthead (hull frame), i.e.
 
 Every step, for a boat in MODE_TARGET:
 1. True wind from the wind triangle, ``tw = aw R(alpha) + v`` (world frame), low-pass
-   filtered with time constant ``wind_time_constant``; it blows *from* ``theta``.
+   filtered with time constant ``wind_time_constant``; it blows *from* ``theta``. A second,
+   slow filter (``mean_wind_time_constant``) gives the mean wind, from ``theta_m``.
 2. Bearing b and distance d to the target; d <= arrival radius ends the run (ARRIVED).
 3. Signed true wind angle of the target, ``r = wrap(b - theta)``. With the polar's best
    upwind-VMG angle A, the course C made good there (A plus the leeway; about 90 deg for the
@@ -20,7 +21,9 @@ Every step, for a boat in MODE_TARGET:
      tack (s -> -s) once the target lies on the other tack's layline, ``-s r >= C - hysteresis``
      (drawn with the course, not the heading: a tack on a heading layline falls short by the
      leeway and has to be repeated), or once the target lies ``beat_corridor`` across the
-     wind on the other side, ``d sin(-s r) >= beat_corridor``; never sooner than
+     wind on the other side, ``d sin(-s r) >= beat_corridor``, or once the wind has headed
+     this tack, ``s wrap(theta - theta_m) >= header_tack`` (the other tack is then lifted:
+     in shifting wind that is what gains to windward); never sooner than
      ``min_tack_interval`` after the last one. Shooting (ZONE_SHOOT, part of the beat): within
      ``final_approach`` of the target, with the target on the tack's side (s r > 0),
      ``d <= shoot_coast v^2`` and ``d cos r - radius <= shoot_reach v^2`` (v the boat speed),
@@ -31,9 +34,11 @@ Every step, for a boat in MODE_TARGET:
      gybing on the mirrored layline, ``(-s r) mod 2 pi <= D + hysteresis``; not within
      ``final_approach`` of the target, where it steers straight at it (below);
    - otherwise steer the course over ground at the target: the bow points off the bearing
-     by the leeway (heading minus course), at most ``max_leeway_correction``, and never
-     closer to the wind than A (there the sail is trimmed as on a beat); s follows the side
-     the wind is on.
+     by the leeway (heading minus course), at most ``max_leeway_correction``; beyond
+     ``final_approach``, a target less than ``reach_margin`` outside the layline turns the bow
+     higher by the shortfall, ``lay + reach_margin - |r|`` (height banked against a header);
+     never closer to the wind than A (there the sail is trimmed as on a beat); s follows the
+     side the wind is on.
    A boat leaving a beat or a run keeps its side; re-entering uses it again (no chatter).
    With ``wear_instead_of_tack``, a change of tack, and any turn of over 90 deg whose short
    way crosses head to wind, goes round through downwind (``wearing`` holds the direction).
@@ -103,6 +108,15 @@ class AutopilotSettings:
     shoot_coast : how far, m per (m/s)^2, the boat coasts along its track while shooting (measured:
         34 m from 2.9 m/s, i.e. 4.0); it shoots only targets within ``shoot_coast v^2``.
     pinch_angle : the true wind angle, rad, of the bow while shooting.
+    reach_margin : height banked on a tight reach, rad. Steering straight at a target less than
+        ``reach_margin`` outside the layline (beyond ``final_approach``), the bow points higher than
+        the bearing by the shortfall, ``lay + reach_margin - |r|``: a header on the approach then
+        leaves the target to leeward, not to windward, where this boat can hardly get back.
+    header_tack : while beating, also tack once the wind has headed this tack by this much, rad:
+        the filtered wind direction has turned toward the bow, away from the slow mean of
+        ``mean_wind_time_constant``. In shifting wind the lifted tack is what gains to windward
+        (pi: never).
+    mean_wind_time_constant : time constant of the slow mean wind the headers are measured from, s.
     """
 
     k_p: float = 1.2
@@ -120,6 +134,9 @@ class AutopilotSettings:
     shoot_reach: float = 1.2
     shoot_coast: float = 3.5
     pinch_angle: float = math.radians(45.0)
+    reach_margin: float = math.radians(20.0)
+    header_tack: float = math.radians(10.0)
+    mean_wind_time_constant: float = 150.0
 
     def __post_init__(self):
         bounds = {"k_p": (0.0, 20.0), "k_d": (0.0, 50.0), "wind_time_constant": (0.01, 600.0),
@@ -128,7 +145,8 @@ class AutopilotSettings:
                   "arrival_radius": (0.1, 1000.0), "max_leeway_correction": (0.0, 1.0),
                   "wear_instead_of_tack": (0.0, 1.0), "beat_corridor": (1.0, 1e5),
                   "final_approach": (0.0, 1e4), "shoot_reach": (0.0, 100.0), "shoot_coast": (0.0, 100.0),
-                  "pinch_angle": (0.1, math.pi / 2)}
+                  "pinch_angle": (0.1, math.pi / 2), "reach_margin": (0.0, math.pi / 2),
+                  "header_tack": (0.01, math.pi), "mean_wind_time_constant": (1.0, 1e4)}
         for f in fields(self):
             low, high = bounds[f.name]
             object.__setattr__(self, f.name, check_real(f.name, getattr(self, f.name), low, high))
@@ -198,10 +216,10 @@ def wrap(angle):
 ZONE_DIRECT, ZONE_BEAT, ZONE_RUN, ZONE_SHOOT = 0, 1, 2, 3
 
 AUTOPILOT_FLOATS = ("target_x", "target_y", "arrival_radius", "heading_setpoint", "last_tack_time",
-                    "wind_est_x", "wind_est_y", "path_length", "max_heel")
+                    "wind_est_x", "wind_est_y", "wind_mean_x", "wind_mean_y", "path_length", "max_heel")
 """Per-boat autopilot quantities, (N,) floats: target m, radius m, heading setpoint rad, time of
-the last tack or gybe s, filtered true-wind estimate m/s (world; (0, 0) until the first
-measurement), path sailed m, max |heel| rad."""
+the last tack or gybe s, filtered true-wind estimate and its slow mean m/s (world; (0, 0) until
+the first measurement), path sailed m, max |heel| rad."""
 
 AUTOPILOT_INTS = ("mode", "tack_side", "tacks", "gybes", "zone", "wearing")
 """Per-boat autopilot integers: MODE_*, the side of the wind the course lies on (+1: heading
@@ -242,6 +260,10 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
                                q["wind_est_x"])
     q["wind_est_y"] = np.where(active, np.where(first, tw_y, q["wind_est_y"] + gain * (tw_y - q["wind_est_y"])),
                                q["wind_est_y"])
+    slow = min(1.0, ens.dt / s[SETTING_INDEX["mean_wind_time_constant"]])
+    for c, tw_c in (("x", tw_x), ("y", tw_y)):
+        mean = q["wind_mean_" + c]
+        q["wind_mean_" + c] = np.where(active, np.where(first, tw_c, mean + slow * (tw_c - mean)), mean)
     ex, ey = q["wind_est_x"], q["wind_est_y"]
     wind_from = np.arctan2(-ey, -ex)
     tws = np.hypot(ex, ey)
@@ -285,7 +307,10 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     # while beating and shrinks toward D while running; tack or gybe on reaching that layline
     other = -side * r
     across = distance * np.sin(other)
-    on_layline = np.where(new_zone == ZONE_BEAT, (other >= lay - hyst) | (across >= s[SETTING_INDEX["beat_corridor"]]),
+    # headed: the wind has turned toward the bow, away from its slow mean
+    header = side * wrap(wind_from - np.arctan2(-q["wind_mean_y"], -q["wind_mean_x"]))
+    on_layline = np.where(new_zone == ZONE_BEAT, (other >= lay - hyst) | (across >= s[SETTING_INDEX["beat_corridor"]])
+                          | (header >= s[SETTING_INDEX["header_tack"]]),
                           np.mod(other, 2.0 * math.pi) <= angle + hyst)
     speed = np.hypot(vx, vy)
     # a target just to windward, close, on this side: luff up and let the momentum carry the boat
@@ -310,6 +335,9 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     # steering straight at the target aims the course over ground, not the bow, at it (leeway)
     direct = bearing + np.clip(wrap(alpha - course), -s[SETTING_INDEX["max_leeway_correction"]],
                                s[SETTING_INDEX["max_leeway_correction"]])
+    # bank height on a tight reach: point above the bearing by the shortfall from lay + margin
+    shortfall = np.maximum(lay + s[SETTING_INDEX["reach_margin"]] - abs_r, 0.0)
+    direct = direct - np.where(r >= 0.0, 1.0, -1.0) * np.where(near, 0.0, shortfall)
     # never point higher than the beat angle while steering straight
     direct_twa = wrap(direct - wind_from)
     pinned = (new_zone == ZONE_DIRECT) & (np.abs(direct_twa) < beat)

@@ -220,7 +220,8 @@ def _build_kernels():
                 status: ndi, stop_time: nd1,
                 mode: ndi, tack_side: ndi, tacks: ndi, gybes: ndi, zone: ndi, wearing: ndi,
                 target_x: nd1, target_y: nd1, arrival_radius: nd1, heading_setpoint: nd1, last_tack_time: nd1,
-                wind_est_x: nd1, wind_est_y: nd1, path_length: nd1, max_heel: nd1,
+                wind_est_x: nd1, wind_est_y: nd1, wind_mean_x: nd1, wind_mean_y: nd1,
+                path_length: nd1, max_heel: nd1,
                 boat: nd2, wind_par: nd2, omega: nd3, phase: nd3, limits: nd1,
                 settings: nd1, polar: nd2, design: ndi):
         for i in range(x.shape[0]):
@@ -232,10 +233,12 @@ def _build_kernels():
                 side, n_tacks, n_gybes, zn, wear = tack_side[i], tacks[i], gybes[i], zone[i], wearing[i]
                 last_turn = last_tack_time[i]
                 est = vec2(wind_est_x[i], wind_est_y[i])
+                mean_wind = vec2(wind_mean_x[i], wind_mean_y[i])
                 tgt = vec2(target_x[i], target_y[i])
                 path, heel_max = path_length[i], max_heel[i]
                 d = design[i]
                 gain = ti.min(1.0, dt / settings[S["wind_time_constant"]])
+                slow = ti.min(1.0, dt / settings[S["mean_wind_time_constant"]])
                 cs0, sn0 = half_step_rotors(i, 0, dt, omega)
                 cs1, sn1 = half_step_rotors(i, 1, dt, omega)
                 t0 = step0 * dt
@@ -256,8 +259,10 @@ def _build_kernels():
                         tw = rot(aw, s[4]) + vel
                         if est[0] == 0.0 and est[1] == 0.0:  # no estimate yet
                             est = tw
+                            mean_wind = tw
                         else:
                             est += gain * (tw - est)
+                            mean_wind += slow * (tw - mean_wind)
                         heading = heading_setpoint[i]
                         if m == 2:
                             wind_from = ti.atan2(-est[1], -est[0])
@@ -290,8 +295,11 @@ def _build_kernels():
                                 side = 1 if wrap(s[4] - wind_from) >= 0.0 else -1
                             angle = beat if new_zone == 1 else run
                             other = -side * r
+                            # headed: the wind has turned toward the bow, away from its slow mean
+                            header = side * wrap(wind_from - ti.atan2(-mean_wind[1], -mean_wind[0]))
                             on_layline = (other >= lay - hyst
-                                          or dist * ti.sin(other) >= settings[S["beat_corridor"]])
+                                          or dist * ti.sin(other) >= settings[S["beat_corridor"]]
+                                          or header >= settings[S["header_tack"]])
                             if new_zone == 2:
                                 if other < 0.0:
                                     other += 2.0 * PI
@@ -324,6 +332,10 @@ def _build_kernels():
                                     course = ti.atan2(vel[1], vel[0])
                                 lim = settings[S["max_leeway_correction"]]
                                 heading = bearing + ti.min(ti.max(wrap(s[4] - course), -lim), lim)
+                                if dist >= settings[S["final_approach"]]:
+                                    # bank height on a tight reach (autopilot.AutopilotSettings.reach_margin)
+                                    short_by = ti.max(lay + settings[S["reach_margin"]] - ti.abs(r), 0.0)
+                                    heading -= (1.0 if r >= 0.0 else -1.0) * short_by
                                 twa = wrap(heading - wind_from)
                                 if ti.abs(twa) < beat:
                                     heading = wind_from + (1.0 if twa >= 0.0 else -1.0) * beat
@@ -406,6 +418,7 @@ def _build_kernels():
                 tack_side[i], tacks[i], gybes[i], zone[i], wearing[i] = side, n_tacks, n_gybes, zn, wear
                 last_tack_time[i] = last_turn
                 wind_est_x[i], wind_est_y[i] = est[0], est[1]
+                wind_mean_x[i], wind_mean_y[i] = mean_wind[0], mean_wind[1]
                 path_length[i], max_heel[i] = path, heel_max
 
     @ti.kernel
@@ -517,7 +530,8 @@ class TaichiEnsemble(Ensemble):
                              *(a[n] for n in ("mode", "tack_side", "tacks", "gybes", "zone", "wearing", "target_x",
                                               "target_y",
                                               "arrival_radius", "heading_setpoint", "last_tack_time", "wind_est_x",
-                                              "wind_est_y", "path_length", "max_heel")),
+                                              "wind_est_y", "wind_mean_x", "wind_mean_y", "path_length",
+                                              "max_heel")),
                              p["boat"], p["wind_par"], p["omega"], p["phase"], p["limits"],
                              p["settings"], p["polar"], self._design_index)
 

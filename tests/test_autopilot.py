@@ -22,6 +22,9 @@ def _targets(n_dirs=8, dist=300.0):
 # boat): the laylines, the zone edges and the beat trim of a pinned reach take other branches
 LEEWAY_ANGLES = PolarAngles(beat_angle=(math.radians(55.0),) * 5, run_angle=(math.radians(150.0),) * 5,
                             beat_course=(math.radians(80.0),) * 5)
+# the reference boat's polar, in round numbers: beat 75 deg, course made good 90 deg, sail 35 deg
+REFERENCE_LIKE_ANGLES = PolarAngles(beat_angle=(math.radians(75.0),) * 5, run_angle=(math.radians(150.0),) * 5,
+                                    beat_sail=(math.radians(35.0),) * 5, beat_course=(math.radians(90.0),) * 5)
 
 
 @pytest.mark.parametrize("angles", [DEFAULT_ANGLES, LEEWAY_ANGLES], ids=["no-leeway", "leeway"])
@@ -37,7 +40,8 @@ def test_taichi_autopilot_matches_numpy_lane_by_lane(ti_cpu, angles):
         e.set_autopilot(True, tx, ty)
         e.advance(100)  # 2 s: rudder, sail table, wind estimate, zones all exercised
     a, b = (e.snapshot() for e in engines)
-    for name in ("x", "y", "alpha", "beta", "rudder", "sail", "rudder_cmd", "sail_cmd", "wind_est_x", "path_length"):
+    for name in ("x", "y", "alpha", "beta", "rudder", "sail", "rudder_cmd", "sail_cmd", "wind_est_x", "wind_mean_y",
+                 "path_length"):
         np.testing.assert_allclose(a[name], b[name], rtol=1e-7, atol=1e-9, err_msg=name)
     for name in ("zone", "tack_side", "tacks", "mode"):
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
@@ -132,12 +136,21 @@ def test_set_autopilot_refuses_far_target(ti_cpu):
         e.set_autopilot(True, 2000.0, 0.0)
 
 
-def _one_decision(engine_cls, heading, course, speed, r, distance, zone, side):
+def _one_decision(engine_cls, heading, course, speed, r, distance, zone, side, mean_wind_from=None):
     """One step of the autopilot for boats in steady 8 m/s wind, each set up mid-manoeuvre:
     heading and course (rad from the wind), speed m/s, the target at angle r (rad from the
-    wind) and ``distance`` m, in ``zone`` on ``side``. Returns the snapshot after the step."""
+    wind) and ``distance`` m, in ``zone`` on ``side``; with ``mean_wind_from`` (rad from the
+    wind, per boat) the wind estimate is the true wind and its slow mean comes from there.
+    Returns the snapshot after the step."""
     n = len(r)
     e = engine_cls(EnsembleSetup.build(n, wind=WindParams(8, 0, 0)))
+    if mean_wind_from is not None:
+        w = e.wind_at(0.0)
+        e.set("wind_est_x", w[:, 0])
+        e.set("wind_est_y", w[:, 1])
+        m = WIND_FROM + np.asarray(mean_wind_from) + math.pi  # the direction the mean wind blows to
+        e.set("wind_mean_x", np.hypot(w[:, 0], w[:, 1]) * np.cos(m))
+        e.set("wind_mean_y", np.hypot(w[:, 0], w[:, 1]) * np.sin(m))
     e.set_polar_angles(LEEWAY_ANGLES)
     e.set("alpha", np.full(n, WIND_FROM + heading))
     e.set("vx", np.full(n, speed * math.cos(WIND_FROM + course)))
@@ -166,6 +179,41 @@ def test_beat_laylines_are_drawn_with_the_course_made_good(ti_cpu, engine):
 
 
 @pytest.mark.parametrize("engine", ["numpy", "taichi"])
+def test_a_header_makes_the_boat_tack(ti_cpu, engine):
+    """Beating on the tack with the wind on its starboard side (side +1) toward a target dead
+    upwind: the wind has veered 15 deg from its slow mean toward the bow (a header beyond
+    header_tack = 10 deg): tack. Headed 5 deg, or lifted 15 deg: hold on."""
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
+    mean_from = np.radians([-15.0, -5.0, 15.0])  # the mean wind, rad from the wind now
+    s = _one_decision(cls, math.radians(55), math.radians(80), 2.0, np.zeros(3), 300.0, zone=1, side=1,
+                      mean_wind_from=mean_from)
+    np.testing.assert_array_equal(s["tacks"], [1, 0, 0])
+    np.testing.assert_array_equal(s["tack_side"], [-1, 1, 1])
+
+
+@pytest.mark.parametrize("engine", ["numpy", "taichi"])
+def test_a_tight_reach_banks_height(ti_cpu, engine):
+    """A target 100 deg off the wind, 10 deg outside the layline (course made good 90 deg):
+    with reach_margin 20 deg the boat points 10 deg higher than the bearing and, after 60 s,
+    is well to windward of where it is without."""
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
+    upwind = {}
+    for margin in (0.0, math.radians(20.0)):
+        e = cls(EnsembleSetup.build(1, wind=WindParams(8, 0, 0)), settings=AutopilotSettings(reach_margin=margin))
+        e.set_polar_angles(REFERENCE_LIKE_ANGLES)
+        a = WIND_FROM + math.radians(100.0)
+        e.set_autopilot(True, 600.0 * math.cos(a), 600.0 * math.sin(a))
+        e.advance(int(round(60.0 / e.dt)))
+        s = e.snapshot()
+        upwind[margin] = s["x"][0] * math.cos(WIND_FROM) + s["y"][0] * math.sin(WIND_FROM)
+    assert upwind[math.radians(20.0)] - upwind[0.0] > 8.0, upwind
+
+
+@pytest.mark.parametrize("engine", ["numpy", "taichi"])
 def test_final_approach_steers_straight_at_a_close_target(ti_cpu, engine):
     """Running on the gybe angle (150 deg) with the target at 170 deg: within 50 m the boat
     steers straight at it (zone direct), farther off it keeps running on its gybe."""
@@ -175,11 +223,6 @@ def test_final_approach_steers_straight_at_a_close_target(ti_cpu, engine):
     s = _one_decision(cls, math.radians(150), math.radians(150), 6.0, np.radians([170.0, 170.0]),
                       np.array([40.0, 60.0]), zone=2, side=1)
     np.testing.assert_array_equal(s["zone"], [0, 2])
-
-
-# the reference boat's polar, in round numbers: beat 75 deg, course made good 90 deg, sail 35 deg
-REFERENCE_LIKE_ANGLES = PolarAngles(beat_angle=(math.radians(75.0),) * 5, run_angle=(math.radians(150.0),) * 5,
-                                    beat_sail=(math.radians(35.0),) * 5, beat_course=(math.radians(90.0),) * 5)
 
 
 @pytest.mark.parametrize("engine", ["numpy", "taichi"])

@@ -1,6 +1,6 @@
 """Issue 3 acceptance run: targets 300 m away in 8 directions, 256 boats each, wind 8/1/0.2.
 
-Usage: .venv/bin/python tools/acceptance_issue3.py [--boats 256] [--duration 3600] [--setting NAME=VALUE ...]
+Usage: .venv/bin/python tools/acceptance_issue3.py [--boats 256] [--duration 3600] [--seed 1] [--setting NAME=VALUE ...]
 Prints, per direction: share arrived by 1800 s and by the end, median arrival, tacks, VMG toward
 the target, and the polar's best upwind VMG for comparison. ``--setting`` overrides an
 AutopilotSettings field (SI units), e.g. ``--setting shoot_coast=0`` turns shooting off.
@@ -39,6 +39,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--boats", type=int, default=256)
     ap.add_argument("--duration", type=float, default=3600.0)
+    ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE")
     args = ap.parse_args()
     overrides = {}
@@ -61,7 +62,7 @@ def main():
     print(f"polar (8 m/s): best upwind VMG {up_vmg[0]:.3f} m/s at {math.degrees(up_angle[0]):.0f} deg; "
           f"autopilot beat angle at 8 m/s {math.degrees(angles.beat_angle[2]):.0f} deg")
     n = 8 * args.boats
-    setup = EnsembleSetup.build(n, wind=WindParams(8, 1, 0.2), seed=1)
+    setup = EnsembleSetup.build(n, wind=WindParams(8, 1, 0.2), seed=args.seed)
     e = TaichiEnsemble(setup, settings=settings)
     wind_from = long_run_wind_direction(e, args.duration)
     w = e.wind_at(0.0)
