@@ -22,8 +22,9 @@ Every step, for a boat in MODE_TARGET:
      (drawn with the course, not the heading: a tack on a heading layline falls short by the
      leeway and has to be repeated), or once the target lies ``beat_corridor`` across the
      wind on the other side, ``d sin(-s r) >= beat_corridor``, or once the wind has headed
-     this tack, ``s wrap(theta - theta_m) >= header_tack`` (the other tack is then lifted:
-     in shifting wind that is what gains to windward); never sooner than
+     this tack, ``s wrap(theta - theta_m) >= header_tack max(1, header_full_wind / tws)``
+     (the other tack is then lifted: in shifting wind that is what gains to windward); never
+     sooner than
      ``min_tack_interval`` after the last one. Shooting (ZONE_SHOOT, part of the beat): within
      ``final_approach`` of the target, with the target on the tack's side (s r > 0),
      ``d <= shoot_coast v^2`` and ``d cos r - radius <= shoot_reach v^2`` (v the boat speed),
@@ -112,11 +113,19 @@ class AutopilotSettings:
         ``reach_margin`` outside the layline (beyond ``final_approach``), the bow points higher than
         the bearing by the shortfall, ``lay + reach_margin - |r|``: a header on the approach then
         leaves the target to leeward, not to windward, where this boat can hardly get back.
-    header_tack : while beating, also tack once the wind has headed this tack by this much, rad:
-        the filtered wind direction has turned toward the bow, away from the slow mean of
-        ``mean_wind_time_constant``. In shifting wind the lifted tack is what gains to windward
-        (pi: never).
+    header_tack : while beating, also tack once the wind has headed this tack by this much, rad,
+        in a true wind of at least ``header_full_wind``: the filtered wind direction has turned
+        toward the bow, away from the slow mean of ``mean_wind_time_constant``. In shifting wind
+        the lifted tack is what gains to windward (pi: never).
+    header_full_wind : below this estimated true wind speed, m/s, the header needed grows as
+        ``header_tack header_full_wind / tws``: the boat beats at about half the speed in half
+        the wind (1.6 m/s at 4 m/s, 3 m/s at 8), so a shift gains half as fast, and a tack costs
+        the same 16 m (measured: at 4 m/s a 19 deg threshold beats both 10 deg and none).
     mean_wind_time_constant : time constant of the slow mean wind the headers are measured from, s.
+    wear_centre_wind : in an estimated true wind of at least this, m/s, the sail is sheeted to the
+        centre line while wearing with the wind abaft the beam: it then crosses dead downwind with
+        the boat instead of slamming across late (the sail slews at 0.5 rad/s) and knocking it
+        down. In lighter wind it keeps its trim, which carries the boat round faster.
     """
 
     k_p: float = 1.2
@@ -136,7 +145,9 @@ class AutopilotSettings:
     pinch_angle: float = math.radians(45.0)
     reach_margin: float = math.radians(20.0)
     header_tack: float = math.radians(10.0)
+    header_full_wind: float = 8.0
     mean_wind_time_constant: float = 150.0
+    wear_centre_wind: float = 10.0
 
     def __post_init__(self):
         bounds = {"k_p": (0.0, 20.0), "k_d": (0.0, 50.0), "wind_time_constant": (0.01, 600.0),
@@ -146,7 +157,8 @@ class AutopilotSettings:
                   "wear_instead_of_tack": (0.0, 1.0), "beat_corridor": (1.0, 1e5),
                   "final_approach": (0.0, 1e4), "shoot_reach": (0.0, 100.0), "shoot_coast": (0.0, 100.0),
                   "pinch_angle": (0.1, math.pi / 2), "reach_margin": (0.0, math.pi / 2),
-                  "header_tack": (0.01, math.pi), "mean_wind_time_constant": (1.0, 1e4)}
+                  "header_tack": (0.01, math.pi), "header_full_wind": (0.1, 100.0),
+                  "mean_wind_time_constant": (1.0, 1e4), "wear_centre_wind": (0.0, 100.0)}
         for f in fields(self):
             low, high = bounds[f.name]
             object.__setattr__(self, f.name, check_real(f.name, getattr(self, f.name), low, high))
@@ -310,7 +322,8 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     # headed: the wind has turned toward the bow, away from its slow mean
     header = side * wrap(wind_from - np.arctan2(-q["wind_mean_y"], -q["wind_mean_x"]))
     on_layline = np.where(new_zone == ZONE_BEAT, (other >= lay - hyst) | (across >= s[SETTING_INDEX["beat_corridor"]])
-                          | (header >= s[SETTING_INDEX["header_tack"]]),
+                          | (header >= s[SETTING_INDEX["header_tack"]]
+                             * np.maximum(1.0, s[SETTING_INDEX["header_full_wind"]] / tws)),
                           np.mod(other, 2.0 * math.pi) <= angle + hyst)
     speed = np.hypot(vx, vy)
     # a target just to windward, close, on this side: luff up and let the momentum carry the boat
@@ -385,6 +398,9 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     # pointing as high as the boat goes: trim as on a beat (the max-speed sail sags off to leeward)
     magnitude = np.where((new_zone == ZONE_BEAT) | pinned, beat_sail,
                          np.where(new_zone == ZONE_RUN, run_sail, magnitude))
+    # strong wind: wearing downwind of the beam, the sail goes to the centre line (no crash gybe)
+    centre = (wearing != 0) & (np.abs(twa_heading) > math.pi / 2) & (tws >= s[SETTING_INDEX["wear_centre_wind"]])
+    magnitude = np.where(centre, 0.0, magnitude)
     magnitude = magnitude + s[SETTING_INDEX["heel_ease"]] * np.maximum(np.abs(beta) - s[SETTING_INDEX["heel_limit"]],
                                                                         0.0)
     magnitude = np.minimum(magnitude, ens.setup.limits.sail_max)

@@ -299,7 +299,8 @@ def _build_kernels():
                             header = side * wrap(wind_from - ti.atan2(-mean_wind[1], -mean_wind[0]))
                             on_layline = (other >= lay - hyst
                                           or dist * ti.sin(other) >= settings[S["beat_corridor"]]
-                                          or header >= settings[S["header_tack"]])
+                                          or header >= settings[S["header_tack"]]
+                                          * ti.max(1.0, settings[S["header_full_wind"]] / tws))
                             if new_zone == 2:
                                 if other < 0.0:
                                     other += 2.0 * PI
@@ -357,6 +358,8 @@ def _build_kernels():
                                 mag = polar_angle(d, polar, 2 * NW, tws)
                             elif new_zone == 2:
                                 mag = polar_angle(d, polar, 3 * NW, tws)
+                            if wear != 0 and ti.abs(twa_h) > PI / 2.0 and tws >= settings[S["wear_centre_wind"]]:
+                                mag = 0.0  # strong wind: the sail crosses dead downwind on the centre line
                             mag += settings[S["heel_ease"]] * ti.max(ti.abs(s[6]) - settings[S["heel_limit"]], 0.0)
                             mag = ti.min(mag, limits[1])
                             dlt_cmd = -mag if twa_h >= 0.0 else mag

@@ -181,13 +181,13 @@ def test_beat_laylines_are_drawn_with_the_course_made_good(ti_cpu, engine):
 @pytest.mark.parametrize("engine", ["numpy", "taichi"])
 def test_a_header_makes_the_boat_tack(ti_cpu, engine):
     """Beating on the tack with the wind on its starboard side (side +1) toward a target dead
-    upwind: the wind has veered 15 deg from its slow mean toward the bow (a header beyond
-    header_tack = 10 deg): tack. Headed 5 deg, or lifted 15 deg: hold on."""
+    upwind, in 8 m/s: the wind has veered 15 deg from its slow mean toward the bow (a header
+    beyond header_tack = 10 deg): tack. Headed 5 deg, or lifted 15 deg: hold on."""
     from taichi_sail.taichi_engine import TaichiEnsemble
 
     cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
     mean_from = np.radians([-15.0, -5.0, 15.0])  # the mean wind, rad from the wind now
-    s = _one_decision(cls, math.radians(55), math.radians(80), 2.0, np.zeros(3), 300.0, zone=1, side=1,
+    s = _one_decision(cls, math.radians(55), math.radians(80), 3.0, np.zeros(3), 300.0, zone=1, side=1,
                       mean_wind_from=mean_from)
     np.testing.assert_array_equal(s["tacks"], [1, 0, 0])
     np.testing.assert_array_equal(s["tack_side"], [-1, 1, 1])

@@ -1,6 +1,8 @@
-"""Issue 3 acceptance run: targets 300 m away in 8 directions, 256 boats each, wind 8/1/0.2.
+"""Issue 3 acceptance run: targets 300 m away in 8 directions, 256 boats each, wind 8/1/0.2
+(``--wind`` for others).
 
-Usage: .venv/bin/python tools/acceptance_issue3.py [--boats 256] [--duration 3600] [--seed 1] [--setting NAME=VALUE ...]
+Usage: .venv/bin/python tools/acceptance_issue3.py [--boats 256] [--duration 3600] [--seed 1]
+       [--wind 8,1,0.2] [--setting NAME=VALUE ...]
 Prints, per direction: share arrived by 1800 s and by the end, median arrival, tacks, VMG toward
 the target, and the polar's best upwind VMG for comparison. ``--setting`` overrides an
 AutopilotSettings field (SI units), e.g. ``--setting shoot_coast=0`` turns shooting off.
@@ -40,6 +42,8 @@ def main():
     ap.add_argument("--boats", type=int, default=256)
     ap.add_argument("--duration", type=float, default=3600.0)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--wind", default="8,1,0.2", metavar="MEAN,STD,DIR_STD",
+                    help="wind mean m/s, speed std m/s, direction std rad (the issue's 8,1,0.2)")
     ap.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE")
     args = ap.parse_args()
     overrides = {}
@@ -52,17 +56,20 @@ def main():
             overrides[name] = float(value)
         except ValueError:
             ap.error(f"--setting {name}: {value!r} is not a number")
+    try:
+        wind = WindParams(*(float(v) for v in args.wind.split(",")))
+    except (TypeError, ValueError) as err:
+        ap.error(f"--wind: {args.wind!r}: {err}; expected MEAN,STD,DIR_STD within the seed's ranges")
     settings = AutopilotSettings(**overrides)
     runtime.init("cpu", "f64")
     from taichi_sail.taichi_engine import TaichiEnsemble
 
     angles = autopilot_angles([BoatParams()], TaichiEnsemble)[0]
-    polar = compute_polar([BoatParams()], TaichiEnsemble, wind_speeds=(8.0,))
+    polar = compute_polar([BoatParams()], TaichiEnsemble, wind_speeds=(wind.mean,))
     up_angle, up_vmg = polar.best_upwind()
-    print(f"polar (8 m/s): best upwind VMG {up_vmg[0]:.3f} m/s at {math.degrees(up_angle[0]):.0f} deg; "
-          f"autopilot beat angle at 8 m/s {math.degrees(angles.beat_angle[2]):.0f} deg")
+    print(f"polar ({wind.mean:g} m/s): best upwind VMG {up_vmg[0]:.4f} m/s at {math.degrees(up_angle[0]):.0f} deg")
     n = 8 * args.boats
-    setup = EnsembleSetup.build(n, wind=WindParams(8, 1, 0.2), seed=args.seed)
+    setup = EnsembleSetup.build(n, wind=wind, seed=args.seed)
     e = TaichiEnsemble(setup, settings=settings)
     wind_from = long_run_wind_direction(e, args.duration)
     w = e.wind_at(0.0)
