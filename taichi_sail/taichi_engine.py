@@ -295,13 +295,15 @@ def _build_kernels():
                                 side = 1 if wrap(s[4] - wind_from) >= 0.0 else -1
                             angle = beat if new_zone == 1 else run
                             other = -side * r
-                            # headed: the wind has turned toward the bow, away from its slow mean
-                            header = side * wrap(wind_from - ti.atan2(-mean_wind[1], -mean_wind[0]))
-                            on_layline = (other >= lay - hyst
-                                          or dist * ti.sin(other) >= settings[S["beat_corridor"]]
-                                          or header >= settings[S["header_tack"]]
-                                          * ti.max(1.0, settings[S["header_full_wind"]] / tws))
-                            if new_zone == 2:
+                            on_layline = False
+                            if new_zone == 1:
+                                # headed: the wind has turned toward the bow, away from its slow mean
+                                header = side * wrap(wind_from - ti.atan2(-mean_wind[1], -mean_wind[0]))
+                                on_layline = (other >= lay - hyst
+                                              or dist * ti.sin(other) >= settings[S["beat_corridor"]]
+                                              or header >= settings[S["header_tack"]]
+                                              * ti.max(1.0, settings[S["header_full_wind"]] / tws))
+                            elif new_zone == 2:
                                 if other < 0.0:
                                     other += 2.0 * PI
                                 on_layline = other <= angle + hyst
