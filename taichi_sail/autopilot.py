@@ -24,8 +24,7 @@ Every step, for a boat in MODE_TARGET:
      wind on the other side, ``d sin(-s r) >= beat_corridor``, or once the wind has headed
      this tack, ``s wrap(theta - theta_m) >= header_tack max(1, header_full_wind / tws)``
      (the other tack is then lifted: in shifting wind that is what gains to windward); never
-     sooner than
-     ``min_tack_interval`` after the last one. Shooting (ZONE_SHOOT, part of the beat): within
+     sooner than ``min_tack_interval`` after the last one. Shooting (ZONE_SHOOT, part of the beat): within
      ``final_approach`` of the target, with the target on the tack's side (s r > 0),
      ``d <= shoot_coast v^2`` and ``d cos r - radius <= shoot_reach v^2`` (v the boat speed),
      the bow luffs up to theta + s ``pinch_angle`` and the momentum carries the boat to
@@ -50,7 +49,9 @@ Every step, for a boat in MODE_TARGET:
 5. Sail: while beating or running, the sail that gave the polar's best upwind or downwind
    VMG; otherwise the polar's sail table, |delta|(wind speed, |true wind angle of the heading|);
    both read with the estimated true wind (the wind triangle of step 1, i.e. from the apparent
-   wind), set to leeward (delta = -sign(twa) |delta|), and eased by ``heel_ease`` per radian of heel
+   wind); while wearing with the wind abaft the beam in at least ``wear_centre_wind``, 0 (the
+   centre line: no crash gybe); set to leeward (delta = -sign(twa) |delta|), and eased by
+   ``heel_ease`` per radian of heel
    beyond ``heel_limit`` (the table itself only holds sail angles whose steady heel is within
    the limit).
 

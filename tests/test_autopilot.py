@@ -136,14 +136,16 @@ def test_set_autopilot_refuses_far_target(ti_cpu):
         e.set_autopilot(True, 2000.0, 0.0)
 
 
-def _one_decision(engine_cls, heading, course, speed, r, distance, zone, side, mean_wind_from=None):
+def _one_decision(engine_cls, heading, course, speed, r, distance, zone, side, mean_wind_from=None,
+                  wearing=0, settings=None):
     """One step of the autopilot for boats in steady 8 m/s wind, each set up mid-manoeuvre:
     heading and course (rad from the wind), speed m/s, the target at angle r (rad from the
     wind) and ``distance`` m, in ``zone`` on ``side``; with ``mean_wind_from`` (rad from the
-    wind, per boat) the wind estimate is the true wind and its slow mean comes from there.
+    wind, per boat) the wind estimate is the true wind and its slow mean comes from there;
+    ``wearing`` (-1, 0, +1) a change of tack through downwind under way.
     Returns the snapshot after the step."""
     n = len(r)
-    e = engine_cls(EnsembleSetup.build(n, wind=WindParams(8, 0, 0)))
+    e = engine_cls(EnsembleSetup.build(n, wind=WindParams(8, 0, 0)), settings=settings)
     if mean_wind_from is not None:
         w = e.wind_at(0.0)
         e.set("wind_est_x", w[:, 0])
@@ -159,6 +161,7 @@ def _one_decision(engine_cls, heading, course, speed, r, distance, zone, side, m
     e.set_autopilot(True, np.asarray(distance) * np.cos(a), np.asarray(distance) * np.sin(a))
     e.set("zone", np.full(n, zone, dtype=np.int32))
     e.set("tack_side", np.full(n, side, dtype=np.int32))
+    e.set("wearing", np.full(n, wearing, dtype=np.int32))
     e.advance(1)
     return e.snapshot()
 
@@ -191,6 +194,22 @@ def test_a_header_makes_the_boat_tack(ti_cpu, engine):
                       mean_wind_from=mean_from)
     np.testing.assert_array_equal(s["tacks"], [1, 0, 0])
     np.testing.assert_array_equal(s["tack_side"], [-1, 1, 1])
+
+
+@pytest.mark.parametrize("engine", ["numpy", "taichi"])
+def test_wearing_in_strong_wind_crosses_downwind_with_the_sail_centred(ti_cpu, engine):
+    """Wearing, the stern near the wind (heading 160 deg from it): in 8 m/s the sail keeps its
+    trim; with wear_centre_wind at 5 m/s (8 m/s counts as strong) it is sheeted to the centre
+    line; abeam (100 deg) it is the wind abaft the beam that matters, so only past 90 deg."""
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
+    for threshold, expect_centred in ((10.0, False), (5.0, True)):
+        for heading in (160.0, 80.0):
+            s = _one_decision(cls, math.radians(heading), math.radians(heading), 2.0, np.zeros(1), 300.0, zone=1,
+                              side=1, wearing=-1, settings=AutopilotSettings(wear_centre_wind=threshold))
+            centred = abs(s["sail_cmd"][0]) < 1e-9
+            assert centred == (expect_centred and heading > 90.0), (threshold, heading, s["sail_cmd"][0])
 
 
 @pytest.mark.parametrize("engine", ["numpy", "taichi"])
