@@ -22,7 +22,8 @@ Every step, for a boat in MODE_TARGET:
      (drawn with the course, not the heading: a tack on a heading layline falls short by the
      leeway and has to be repeated), or once the target lies ``beat_corridor`` across the
      wind on the other side, ``d sin(-s r) >= beat_corridor``, or once the wind has headed
-     this tack, ``s wrap(theta - theta_m) >= header_tack max(1, header_full_wind / tws)``
+     this tack, ``s wrap(theta - theta_m) >= header_tack max(1, header_full_wind / tws)`` with
+     ``tws <= header_max_wind``
      (the other tack is then lifted: in shifting wind that is what gains to windward); never
      sooner than ``min_tack_interval`` after the last one. Shooting (ZONE_SHOOT, part of the beat): within
      ``final_approach`` of the target, with the target on the tack's side (s r > 0),
@@ -122,6 +123,9 @@ class AutopilotSettings:
         ``header_tack header_full_wind / tws``: the boat beats at about half the speed in half
         the wind (1.6 m/s at 4 m/s, 3 m/s at 8), so a shift gains half as fast, and a tack costs
         the same 16 m (measured: at 4 m/s a 19 deg threshold beats both 10 deg and none).
+    header_max_wind : above this estimated true wind speed, m/s, no tacks on headers: in strong
+        wind every change of tack risks a knockdown (at 12 / 1.5 / 0.2 header tacks raised the
+        upwind boats' capsizes from 25-28 % to 75-80 %).
     mean_wind_time_constant : time constant of the slow mean wind the headers are measured from, s.
     wear_centre_wind : in an estimated true wind of at least this, m/s, the sail is sheeted to the
         centre line while wearing with the wind abaft the beam: it then crosses dead downwind with
@@ -147,6 +151,7 @@ class AutopilotSettings:
     reach_margin: float = math.radians(20.0)
     header_tack: float = math.radians(10.0)
     header_full_wind: float = 8.0
+    header_max_wind: float = 10.0
     mean_wind_time_constant: float = 150.0
     wear_centre_wind: float = 10.0
 
@@ -158,7 +163,7 @@ class AutopilotSettings:
                   "wear_instead_of_tack": (0.0, 1.0), "beat_corridor": (1.0, 1e5),
                   "final_approach": (0.0, 1e4), "shoot_reach": (0.0, 100.0), "shoot_coast": (0.0, 100.0),
                   "pinch_angle": (0.1, math.pi / 2), "reach_margin": (0.0, math.pi / 2),
-                  "header_tack": (0.01, math.pi), "header_full_wind": (0.1, 100.0),
+                  "header_tack": (0.01, math.pi), "header_full_wind": (0.1, 100.0), "header_max_wind": (0.0, 100.0),
                   "mean_wind_time_constant": (1.0, 1e4), "wear_centre_wind": (0.0, 100.0)}
         for f in fields(self):
             low, high = bounds[f.name]
@@ -323,8 +328,9 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     # headed: the wind has turned toward the bow, away from its slow mean
     header = side * wrap(wind_from - np.arctan2(-q["wind_mean_y"], -q["wind_mean_x"]))
     on_layline = np.where(new_zone == ZONE_BEAT, (other >= lay - hyst) | (across >= s[SETTING_INDEX["beat_corridor"]])
-                          | (header >= s[SETTING_INDEX["header_tack"]]
-                             * np.maximum(1.0, s[SETTING_INDEX["header_full_wind"]] / tws)),
+                          | ((header >= s[SETTING_INDEX["header_tack"]]
+                              * np.maximum(1.0, s[SETTING_INDEX["header_full_wind"]] / tws))
+                             & (tws <= s[SETTING_INDEX["header_max_wind"]])),
                           np.mod(other, 2.0 * math.pi) <= angle + hyst)
     speed = np.hypot(vx, vy)
     # a target just to windward, close, on this side: luff up and let the momentum carry the boat

@@ -301,8 +301,9 @@ def _build_kernels():
                                 header = side * wrap(wind_from - ti.atan2(-mean_wind[1], -mean_wind[0]))
                                 on_layline = (other >= lay - hyst
                                               or dist * ti.sin(other) >= settings[S["beat_corridor"]]
-                                              or header >= settings[S["header_tack"]]
-                                              * ti.max(1.0, settings[S["header_full_wind"]] / tws))
+                                              or (header >= settings[S["header_tack"]]
+                                                  * ti.max(1.0, settings[S["header_full_wind"]] / tws)
+                                                  and tws <= settings[S["header_max_wind"]]))
                             elif new_zone == 2:
                                 if other < 0.0:
                                     other += 2.0 * PI
