@@ -22,6 +22,8 @@ import numpy as np
 
 from . import runtime
 from .autopilot import (
+    AUTOPILOT_FLOATS,
+    AUTOPILOT_INTS,
     COURSE_COLUMN,
     N_TABLE_TWA,
     POLAR_WIND_SPEEDS,
@@ -533,11 +535,7 @@ class TaichiEnsemble(Ensemble):
         kernels()["advance"](n_steps, self.steps_done, self.dt,
                              *(a[n] for n in STATE_NAMES), a["rudder"], a["sail"], a["rudder_cmd"], a["sail_cmd"],
                              a["status"], a["stop_time"],
-                             *(a[n] for n in ("mode", "tack_side", "tacks", "gybes", "zone", "wearing", "target_x",
-                                              "target_y",
-                                              "arrival_radius", "heading_setpoint", "last_tack_time", "wind_est_x",
-                                              "wind_est_y", "wind_mean_x", "wind_mean_y", "path_length",
-                                              "max_heel")),
+                             *(a[n] for n in AUTOPILOT_INTS + AUTOPILOT_FLOATS),  # the kernel's argument order
                              p["boat"], p["wind_par"], p["omega"], p["phase"], p["limits"],
                              p["settings"], p["polar"], self._design_index)
 

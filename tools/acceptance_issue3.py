@@ -37,6 +37,25 @@ def long_run_wind_direction(ensemble, duration: float) -> float:
     return float(np.unwrap(np.array(directions), axis=0).mean())
 
 
+def settings_from_args(parser: argparse.ArgumentParser, items, fixed=()) -> AutopilotSettings:
+    """AutopilotSettings with the ``NAME=VALUE`` overrides of ``--setting`` (SI units); a bad name
+    (or one in ``fixed``, which the tool sets itself) or value ends the tool with parser.error."""
+    known = sorted({f.name for f in fields(AutopilotSettings)} - set(fixed))
+    overrides = {}
+    for item in items:
+        name, _, value = item.partition("=")
+        if name not in known:
+            parser.error(f"--setting: {name!r} is not an accepted autopilot setting; accepted: " + ", ".join(known))
+        try:
+            overrides[name] = float(value)
+        except ValueError:
+            parser.error(f"--setting {name}: {value!r} is not a number")
+    try:
+        return AutopilotSettings(**overrides)
+    except ValueError as err:  # ParameterError: names the setting, the value and its range
+        parser.error(f"--setting: {err}")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--boats", type=int, default=256)
@@ -46,21 +65,11 @@ def main():
                     help="wind mean m/s, speed std m/s, direction std rad (the issue's 8,1,0.2)")
     ap.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE")
     args = ap.parse_args()
-    overrides = {}
-    for item in args.setting:
-        name, _, value = item.partition("=")
-        if name not in {f.name for f in fields(AutopilotSettings)}:
-            ap.error(f"--setting: unknown autopilot setting {name!r}; known: "
-                     + ", ".join(f.name for f in fields(AutopilotSettings)))
-        try:
-            overrides[name] = float(value)
-        except ValueError:
-            ap.error(f"--setting {name}: {value!r} is not a number")
+    settings = settings_from_args(ap, args.setting)
     try:
         wind = WindParams(*(float(v) for v in args.wind.split(",")))
     except (TypeError, ValueError) as err:
         ap.error(f"--wind: {args.wind!r}: {err}; expected MEAN,STD,DIR_STD within the seed's ranges")
-    settings = AutopilotSettings(**overrides)
     runtime.init("cpu", "f64")
     from taichi_sail.taichi_engine import TaichiEnsemble
 

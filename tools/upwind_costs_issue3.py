@@ -9,11 +9,12 @@ Usage: .venv/bin/python tools/upwind_costs_issue3.py [--setting NAME=VALUE ...]
 """
 
 import argparse
+import dataclasses
 import math
-from dataclasses import fields
+
+from acceptance_issue3 import settings_from_args  # tools/ is on the path when a tool runs
 
 from taichi_sail import runtime
-from taichi_sail.autopilot import AutopilotSettings
 from taichi_sail.engine import EnsembleSetup
 from taichi_sail.params import BoatParams, WindParams
 from taichi_sail.polar import autopilot_angles
@@ -25,16 +26,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE")
     args = ap.parse_args()
-    known = {f.name for f in fields(AutopilotSettings)}
-    overrides = {}
-    for item in args.setting:
-        name, _, value = item.partition("=")
-        if name not in known or name == "beat_corridor":
-            ap.error(f"--setting: {name!r} is not accepted; known: " + ", ".join(sorted(known - {"beat_corridor"})))
-        try:
-            overrides[name] = float(value)
-        except ValueError:
-            ap.error(f"--setting {name}: {value!r} is not a number")
+    base = settings_from_args(ap, args.setting, fixed=("beat_corridor",))
     runtime.init("cpu", "f64")
     from taichi_sail.taichi_engine import TaichiEnsemble
 
@@ -44,7 +36,7 @@ def main():
         runs = []
         for corridor in (300.0, 1e5):
             e = TaichiEnsemble(EnsembleSetup.build(1, wind=WindParams(speed, 0, 0)),
-                               settings=AutopilotSettings(beat_corridor=corridor, **overrides))
+                               settings=dataclasses.replace(base, beat_corridor=corridor))
             e.set_polar_angles(angles)
             w = e.wind_at(0)[0]
             wind_from = math.atan2(-w[1], -w[0])
