@@ -131,6 +131,22 @@ class AutopilotSettings:
         centre line while wearing with the wind abaft the beam: it then crosses dead downwind with
         the boat instead of slamming across late (the sail slews at 0.5 rad/s) and knocking it
         down. In lighter wind it keeps its trim, which carries the boat round faster.
+    foot_angle, foot_time, pinch_angle_light, pinch_angle_strong, pinch_time_light, pinch_time_strong,
+    pinch_wind_light, pinch_wind_strong : the pinch-and-foot cycle of a beat in steady wind. The bow
+        bears away to ``foot_angle`` (rad from the wind) for ``foot_time`` s, which builds speed, then
+        luffs up to the pinch angle for the pinch time, where the keel turns that momentum to
+        windward, and so on. Angle and time are the ``_light`` values at or below ``pinch_wind_light``
+        and the ``_strong`` ones at or above ``pinch_wind_strong`` (m/s of estimated true wind),
+        linear in between (a step at ``pinch_wind_light`` if ``pinch_wind_strong`` is not above it):
+        in stronger wind a shorter, lower pinch (measured at 12 m/s: 45 deg and 15 s make +0.02 m/s,
+        47 deg or 16 s lose 0.2 m/s). In steady 8 m/s the cycle makes about +0.16 m/s to windward,
+        against the polar's steady best of +0.001 m/s (``docs/autopilot.md``). The cycle runs only at
+        the wind speeds where the design's calibration found it gains (``PolarAngles.pinch_cycle``).
+    pinch_max_gust : the cycle runs only while the boat's gust level (``wind_gust``: |wind estimate -
+        mean wind| / |mean wind|, low-passed with ``mean_wind_time_constant``) is at most this: in
+        gusts and shifts it loses to the plain beat, which plays the shifts (0: never).
+    pinch_heel_limit : the heel limit, rad, while the cycle runs (``heel_limit`` otherwise): in steady
+        wind no gust comes to knock the boat down, and at 12 m/s the cycle needs 45-50 deg of heel.
     """
 
     k_p: float = 1.2
@@ -154,6 +170,16 @@ class AutopilotSettings:
     header_max_wind: float = 10.0
     mean_wind_time_constant: float = 150.0
     wear_centre_wind: float = 10.0
+    foot_angle: float = math.radians(84.0)
+    foot_time: float = 20.0
+    pinch_angle_light: float = math.radians(48.0)
+    pinch_angle_strong: float = math.radians(45.0)
+    pinch_time_light: float = 18.0
+    pinch_time_strong: float = 15.0
+    pinch_wind_light: float = 8.0
+    pinch_wind_strong: float = 12.0
+    pinch_max_gust: float = 0.06
+    pinch_heel_limit: float = math.radians(50.0)
 
     def __post_init__(self):
         bounds = {"k_p": (0.0, 20.0), "k_d": (0.0, 50.0), "wind_time_constant": (0.01, 600.0),
@@ -164,7 +190,12 @@ class AutopilotSettings:
                   "final_approach": (0.0, 1e4), "shoot_reach": (0.0, 100.0), "shoot_coast": (0.0, 100.0),
                   "pinch_angle": (0.1, math.pi / 2), "reach_margin": (0.0, math.pi / 2),
                   "header_tack": (0.01, math.pi), "header_full_wind": (0.1, 100.0), "header_max_wind": (0.0, 100.0),
-                  "mean_wind_time_constant": (1.0, 1e4), "wear_centre_wind": (0.0, 100.0)}
+                  "mean_wind_time_constant": (1.0, 1e4), "wear_centre_wind": (0.0, 100.0),
+                  "foot_angle": (0.1, math.pi), "foot_time": (0.0, 600.0),
+                  "pinch_angle_light": (0.1, math.pi / 2), "pinch_angle_strong": (0.1, math.pi / 2),
+                  "pinch_time_light": (0.0, 600.0), "pinch_time_strong": (0.0, 600.0),
+                  "pinch_wind_light": (0.0, 100.0), "pinch_wind_strong": (0.0, 100.0),
+                  "pinch_max_gust": (0.0, 10.0), "pinch_heel_limit": (0.0, math.pi / 2)}
         for f in fields(self):
             low, high = bounds[f.name]
             object.__setattr__(self, f.name, check_real(f.name, getattr(self, f.name), low, high))
@@ -188,6 +219,9 @@ class PolarAngles:
     beat_course : (5,) angle, rad, between the wind and the course over ground made good at the
         best upwind VMG: the beat angle plus the leeway. Targets closer to the wind than this
         cannot be fetched; the laylines are drawn with it (default: beat_angle, no leeway).
+    pinch_cycle : (5,) 1.0 where this design's pinch-and-foot cycle was measured to make more to
+        windward in steady wind than its plain beat (``polar.calibrate_pinch_cycle``), else 0.0
+        (default: 1.0, for tests of the control law itself).
     """
 
     beat_angle: tuple
@@ -196,6 +230,7 @@ class PolarAngles:
     beat_sail: tuple = ()
     run_sail: tuple = ()
     beat_course: tuple = ()
+    pinch_cycle: tuple = ()
 
     def as_row(self) -> np.ndarray:
         sail = np.asarray(self.sail, dtype=np.float64)
@@ -205,12 +240,15 @@ class PolarAngles:
         run_sail = np.asarray(self.run_sail, float) if len(self.run_sail) else sail[:, 0] * 0 + math.radians(80)
         beat = np.asarray(self.beat_angle, float)
         course = np.maximum(np.asarray(self.beat_course, float), beat) if len(self.beat_course) else beat
-        return np.concatenate([beat, np.asarray(self.run_angle, float), beat_sail, run_sail, sail.ravel(), course])
+        cycle = np.asarray(self.pinch_cycle, float) if len(self.pinch_cycle) else np.ones(len(POLAR_WIND_SPEEDS))
+        return np.concatenate([beat, np.asarray(self.run_angle, float), beat_sail, run_sail, sail.ravel(), course,
+                               cycle])
 
 
 SAIL_COLUMN = 4 * len(POLAR_WIND_SPEEDS)
 COURSE_COLUMN = SAIL_COLUMN + len(POLAR_WIND_SPEEDS) * N_TABLE_TWA
-TABLE_WIDTH = COURSE_COLUMN + len(POLAR_WIND_SPEEDS)
+CYCLE_COLUMN = COURSE_COLUMN + len(POLAR_WIND_SPEEDS)
+TABLE_WIDTH = CYCLE_COLUMN + len(POLAR_WIND_SPEEDS)
 
 
 DEFAULT_ANGLES = PolarAngles(beat_angle=(math.radians(55.0),) * 5, run_angle=(math.radians(150.0),) * 5)
@@ -234,15 +272,26 @@ def wrap(angle):
 ZONE_DIRECT, ZONE_BEAT, ZONE_RUN, ZONE_SHOOT = 0, 1, 2, 3
 
 AUTOPILOT_FLOATS = ("target_x", "target_y", "arrival_radius", "heading_setpoint", "last_tack_time",
-                    "wind_est_x", "wind_est_y", "wind_mean_x", "wind_mean_y", "path_length", "max_heel")
+                    "wind_est_x", "wind_est_y", "wind_mean_x", "wind_mean_y", "path_length", "max_heel",
+                    "foot_start_time", "wind_gust")
 """Per-boat autopilot quantities, (N,) floats: target m, radius m, heading setpoint rad, time of
 the last tack or gybe s, filtered true-wind estimate and its slow mean m/s (world; (0, 0) until
-the first measurement), path sailed m, max |heel| rad."""
+the first measurement), path sailed m, max |heel| rad, the time the current foot of the
+pinch-and-foot cycle began s (the time of the last step when no cycle runs), and the gust level
+(dimensionless, GUST_START until the first measurement)."""
 
 AUTOPILOT_INTS = ("mode", "tack_side", "tacks", "gybes", "zone", "wearing")
 """Per-boat autopilot integers: MODE_*, the side of the wind the course lies on (+1: heading
 counter-clockwise of the direction the wind comes from, -1: clockwise), tacks and gybes made, ZONE_*,
 and the turn direction (+1 counter-clockwise, -1 clockwise, 0 none) while changing tack through downwind."""
+
+GUST_START = 0.3
+"""The gust level, |wind estimate - mean wind| / |mean wind| low-passed with the mean's time constant,
+a boat assumes before it has measured any: about that of a gusty wind (at 8 / 1 / 0.2 it settles at
+0.13-0.18, in steady wind at 0.02-0.03), so that no pinch-and-foot cycle starts in gusts."""
+
+PINCH_WIND_SPAN_MIN = 1e-6
+"""m/s: the least span between pinch_wind_light and pinch_wind_strong the interpolation divides by."""
 
 SHOOT_END_SPEED = 0.5
 """A shoot ends when the boat has slowed to this, m/s."""
@@ -282,6 +331,11 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     for c, tw_c in (("x", tw_x), ("y", tw_y)):
         mean = q["wind_mean_" + c]
         q["wind_mean_" + c] = np.where(active, np.where(first, tw_c, mean + slow * (tw_c - mean)), mean)
+    # boats not yet measuring have no mean wind (0): kept finite, their gust level is not updated
+    deviation = np.hypot(q["wind_est_x"] - q["wind_mean_x"], q["wind_est_y"] - q["wind_mean_y"]) / np.maximum(
+        np.hypot(q["wind_mean_x"], q["wind_mean_y"]), 1e-12)
+    gust = q["wind_gust"]
+    q["wind_gust"] = np.where(active, np.where(first, GUST_START, gust + slow * (deviation - gust)), gust)
     ex, ey = q["wind_est_x"], q["wind_est_y"]
     wind_from = np.arctan2(-ey, -ex)
     tws = np.hypot(ex, ey)
@@ -364,6 +418,21 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     direct = np.where(pinned, wind_from + np.where(direct_twa >= 0.0, 1.0, -1.0) * beat, direct)
     beat_heading = wind_from + side * np.where(shooting, s[SETTING_INDEX["pinch_angle"]], angle)
     heading = np.where(new_zone == ZONE_DIRECT, direct, beat_heading)
+    # pinch and foot on a beat in steady wind: bear away to build speed, luff up to turn it to windward
+    cycling = (target & (new_zone == ZONE_BEAT) & ~shooting & (q["wearing"] == 0) & ~near
+               & (q["wind_gust"] <= s[SETTING_INDEX["pinch_max_gust"]]) & (at_speed(CYCLE_COLUMN) >= 0.5))
+    light, strong = s[SETTING_INDEX["pinch_wind_light"]], s[SETTING_INDEX["pinch_wind_strong"]]
+    f = np.clip((tws - light) / np.maximum(strong - light, PINCH_WIND_SPAN_MIN), 0.0, 1.0)
+    pinch_time = s[SETTING_INDEX["pinch_time_light"]] + f * (s[SETTING_INDEX["pinch_time_strong"]]
+                                                              - s[SETTING_INDEX["pinch_time_light"]])
+    pinch_angle = s[SETTING_INDEX["pinch_angle_light"]] + f * (s[SETTING_INDEX["pinch_angle_strong"]]
+                                                                - s[SETTING_INDEX["pinch_angle_light"]])
+    foot_time = s[SETTING_INDEX["foot_time"]]
+    restart = ~cycling | (t - q["foot_start_time"] >= foot_time + pinch_time)
+    q["foot_start_time"] = np.where(active & target & restart, t, q["foot_start_time"])
+    pinching = t - q["foot_start_time"] >= foot_time
+    heading = np.where(cycling, wind_from + side * np.where(pinching, pinch_angle, s[SETTING_INDEX["foot_angle"]]),
+                       heading)
     heading = np.where(target, heading, q["heading_setpoint"])
     if s[SETTING_INDEX["wear_instead_of_tack"]] > 0.5:
         # any big turn whose short way crosses head to wind goes round through downwind instead
@@ -408,8 +477,8 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     # strong wind: wearing downwind of the beam, the sail goes to the centre line (no crash gybe)
     centre = (wearing != 0) & (np.abs(twa_heading) > math.pi / 2) & (tws >= s[SETTING_INDEX["wear_centre_wind"]])
     magnitude = np.where(centre, 0.0, magnitude)
-    magnitude = magnitude + s[SETTING_INDEX["heel_ease"]] * np.maximum(np.abs(beta) - s[SETTING_INDEX["heel_limit"]],
-                                                                        0.0)
+    heel_limit = np.where(cycling, s[SETTING_INDEX["pinch_heel_limit"]], s[SETTING_INDEX["heel_limit"]])
+    magnitude = magnitude + s[SETTING_INDEX["heel_ease"]] * np.maximum(np.abs(beta) - heel_limit, 0.0)
     magnitude = np.minimum(magnitude, ens.setup.limits.sail_max)
     sail = np.where(twa_heading >= 0.0, -magnitude, magnitude)
     q["sail_cmd"] = np.where(active & target, sail, q["sail_cmd"])

@@ -11,6 +11,7 @@ gives the most VMG. The sail goes to leeward: delta = -sign(twa) |delta|.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -172,11 +173,66 @@ def _cache_dir() -> Path:
     return Path(base) / "polar"
 
 
+CALIBRATION_SETTINGS = ("k_p", "k_d", "heel_limit", "heel_ease", "wind_time_constant", "mean_wind_time_constant",
+                        "foot_angle", "foot_time", "pinch_angle_light", "pinch_angle_strong", "pinch_time_light",
+                        "pinch_time_strong", "pinch_wind_light", "pinch_wind_strong", "pinch_heel_limit")
+"""The autopilot settings a design's cached polar data depends on: the heading-hold runs use the
+rudder law and the heel limit, the pinch-and-foot calibration sails the beat with these."""
+
+
 def _cache_key(design: BoatParams, settings: AutopilotSettings, dt: float) -> str:
-    payload = json.dumps({"boat": design.as_dict(), "k_p": settings.k_p, "k_d": settings.k_d, "dt": dt,
-                          "grid": [POLAR_WIND_SPEEDS, TWA_DEG, AUTOPILOT_POLAR_GRID], "heel_limit": settings.heel_limit,
-                          "version": 8}, sort_keys=True)
+    payload = json.dumps({"boat": design.as_dict(), "dt": dt,
+                          "settings": {name: getattr(settings, name) for name in CALIBRATION_SETTINGS},
+                          "grid": [POLAR_WIND_SPEEDS, TWA_DEG, AUTOPILOT_POLAR_GRID, CYCLE_CALIBRATION],
+                          "version": 9}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:24]
+
+
+CYCLE_CALIBRATION = {"distance": 900.0, "settle": 100.0, "measure": 500.0, "min_gain": 0.005}
+"""The pinch-and-foot calibration: a target ``distance`` m dead upwind in steady wind, the gain to
+windward measured over ``measure`` s after ``settle`` s; the cycle is used where it makes at
+least ``min_gain`` m/s more than the plain beat."""
+
+
+def calibrate_pinch_cycle(designs: Sequence[BoatParams], angles: Sequence[PolarAngles], make_engine,
+                          settings: AutopilotSettings | None = None, dt: float = DEFAULT_DT) -> list[tuple]:
+    """Per design, the ``PolarAngles.pinch_cycle`` flags at ``POLAR_WIND_SPEEDS``.
+
+    Every (design, wind speed) sails a beat from rest toward a target dead upwind in steady wind,
+    its wind estimate settled (so that the cycle runs from the start), twice: with the cycle and
+    without (two ensemble launches). The cycle parameters are the same for every design, tuned on
+    the reference boat; on other designs it can lose (measured in 8 m/s: +0.33 m/s against +0.12
+    with a large keel, -0.30 against -0.17 on a 5 m hull), so it is kept only where it gains.
+    A capsize counts as no gain.
+    """
+    designs, angles = list(designs), list(angles)
+    settings = dataclasses.replace(settings or AutopilotSettings(), beat_corridor=1e5)  # one leg: no tacks
+    speeds = np.asarray(POLAR_WIND_SPEEDS)
+    n_speeds = len(speeds)
+    boats = [d for d in designs for _ in speeds]
+    winds = [WindParams(mean=float(v), std=0.0, dir_std=0.0) for _ in designs for v in speeds]
+    setup = EnsembleSetup.build(len(boats), boats, winds, seed=0, dt=dt)
+    c = CYCLE_CALIBRATION
+    gained = {}
+    for use in (1.0, 0.0):
+        ens = make_engine(setup)
+        ens.set_autopilot_settings(settings)
+        ens.set_polar_angles([dataclasses.replace(a, pinch_cycle=(use,) * n_speeds) for a in angles])
+        w = ens.wind_at(0.0)
+        wind_from = np.arctan2(-w[:, 1], -w[:, 0])
+        beat = np.concatenate([np.asarray(a.beat_angle, float) for a in angles])
+        ens.set("alpha", wind_from + beat)
+        ens.set_autopilot(True, c["distance"] * np.cos(wind_from), c["distance"] * np.sin(wind_from))
+        for name, values in (("wind_est_x", w[:, 0]), ("wind_est_y", w[:, 1]), ("wind_mean_x", w[:, 0]),
+                             ("wind_mean_y", w[:, 1]), ("wind_gust", np.zeros(len(boats)))):
+            ens.set(name, values)
+        ens.advance(int(round(c["settle"] / dt)))
+        up0 = ens.get("x") * np.cos(wind_from) + ens.get("y") * np.sin(wind_from)
+        ens.advance(int(round(c["measure"] / dt)))
+        up = ens.get("x") * np.cos(wind_from) + ens.get("y") * np.sin(wind_from)
+        gained[use] = np.where(ens.get("status") == RUNNING, (up - up0) / c["measure"], -np.inf)
+    use_cycle = (gained[1.0] >= gained[0.0] + c["min_gain"]).reshape(len(designs), n_speeds)
+    return [tuple(float(u) for u in row) for row in use_cycle]
 
 
 _memory: dict[str, PolarAngles] = {}
@@ -205,7 +261,8 @@ def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: Autop
                 data = json.loads(path.read_text())
                 _memory[k] = PolarAngles(tuple(data["beat_angle"]), tuple(data["run_angle"]),
                                          tuple(map(tuple, data["sail"])), tuple(data["beat_sail"]),
-                                         tuple(data["run_sail"]), tuple(data["beat_course"]))
+                                         tuple(data["run_sail"]), tuple(data["beat_course"]),
+                                         tuple(data["pinch_cycle"]))
                 continue
             except (OSError, ValueError, KeyError):
                 pass
@@ -213,9 +270,11 @@ def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: Autop
             missing.append(d)
     if missing:
         polar = compute_polar(missing, make_engine, dt=dt, settings=settings, **AUTOPILOT_POLAR_GRID)
-        for i, d in enumerate(missing):
+        angles = [polar.autopilot_angles(i) for i in range(len(missing))]
+        cycles = calibrate_pinch_cycle(missing, angles, make_engine, settings=settings, dt=dt)
+        for d, a, cycle in zip(missing, angles, cycles):
             k = _cache_key(d, settings, dt)
-            _memory[k] = polar.autopilot_angles(i)
+            _memory[k] = dataclasses.replace(a, pinch_cycle=cycle)
             if use_disk:
                 try:
                     _cache_dir().mkdir(parents=True, exist_ok=True)
@@ -226,6 +285,7 @@ def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: Autop
                                                "beat_sail": list(_memory[k].beat_sail),
                                                "run_sail": list(_memory[k].run_sail),
                                                "beat_course": list(_memory[k].beat_course),
+                                               "pinch_cycle": list(_memory[k].pinch_cycle),
                                                "boat": d.as_dict()}))
                     os.replace(tmp, _cache_dir() / f"{k}.json")
                 except OSError:
@@ -233,4 +293,4 @@ def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: Autop
     return [_memory[k] for k in keys]
 
 
-__all__ = ["Polar", "compute_polar", "autopilot_angles", "TWA_DEG", "SAIL_DEG"]
+__all__ = ["Polar", "compute_polar", "autopilot_angles", "calibrate_pinch_cycle", "TWA_DEG", "SAIL_DEG"]

@@ -25,7 +25,10 @@ from .autopilot import (
     AUTOPILOT_FLOATS,
     AUTOPILOT_INTS,
     COURSE_COLUMN,
+    CYCLE_COLUMN,
+    GUST_START,
     N_TABLE_TWA,
+    PINCH_WIND_SPAN_MIN,
     POLAR_WIND_SPEEDS,
     SAIL_COLUMN,
     SETTING_INDEX,
@@ -185,6 +188,7 @@ def _build_kernels():
     NA = N_TABLE_TWA
     SAIL_COL = SAIL_COLUMN
     COURSE_COL = COURSE_COLUMN
+    CYCLE_COL = CYCLE_COLUMN
     WEAR_END = WEAR_DONE
     TWA_STEP = math.radians(TABLE_TWA_STEP_DEG)
 
@@ -223,7 +227,7 @@ def _build_kernels():
                 mode: ndi, tack_side: ndi, tacks: ndi, gybes: ndi, zone: ndi, wearing: ndi,
                 target_x: nd1, target_y: nd1, arrival_radius: nd1, heading_setpoint: nd1, last_tack_time: nd1,
                 wind_est_x: nd1, wind_est_y: nd1, wind_mean_x: nd1, wind_mean_y: nd1,
-                path_length: nd1, max_heel: nd1,
+                path_length: nd1, max_heel: nd1, foot_start_time: nd1, wind_gust: nd1,
                 boat: nd2, wind_par: nd2, omega: nd3, phase: nd3, limits: nd1,
                 settings: nd1, polar: nd2, design: ndi):
         for i in range(x.shape[0]):
@@ -238,6 +242,7 @@ def _build_kernels():
                 mean_wind = vec2(wind_mean_x[i], wind_mean_y[i])
                 tgt = vec2(target_x[i], target_y[i])
                 path, heel_max = path_length[i], max_heel[i]
+                foot_start, gust = foot_start_time[i], wind_gust[i]
                 d = design[i]
                 gain = ti.min(1.0, dt / settings[S["wind_time_constant"]])
                 slow = ti.min(1.0, dt / settings[S["mean_wind_time_constant"]])
@@ -262,9 +267,11 @@ def _build_kernels():
                         if est[0] == 0.0 and est[1] == 0.0:  # no estimate yet
                             est = tw
                             mean_wind = tw
+                            gust = GUST_START
                         else:
                             est += gain * (tw - est)
                             mean_wind += slow * (tw - mean_wind)
+                            gust += slow * ((est - mean_wind).norm() / mean_wind.norm() - gust)
                         heading = heading_setpoint[i]
                         if m == 2:
                             wind_from = ti.atan2(-est[1], -est[0])
@@ -350,6 +357,29 @@ def _build_kernels():
                                 heading = wind_from + side * settings[S["pinch_angle"]]
                             else:
                                 heading = wind_from + side * angle
+                            cycling = (new_zone == 1 and shooting == 0 and wear == 0
+                                       and dist >= settings[S["final_approach"]]
+                                       and gust <= settings[S["pinch_max_gust"]]
+                                       and polar_angle(d, polar, CYCLE_COL, tws) >= 0.5)
+                            if cycling:
+                                # pinch and foot in steady wind (autopilot.AutopilotSettings.foot_angle)
+                                light, strong = settings[S["pinch_wind_light"]], settings[S["pinch_wind_strong"]]
+                                span = ti.max(strong - light, PINCH_WIND_SPAN_MIN)
+                                f = ti.min(ti.max((tws - light) / span, 0.0), 1.0)
+                                t_light = settings[S["pinch_time_light"]]
+                                pinch_time = t_light + f * (settings[S["pinch_time_strong"]] - t_light)
+                                cycle_phase = t - foot_start
+                                if cycle_phase >= settings[S["foot_time"]] + pinch_time:
+                                    foot_start = t
+                                    cycle_phase = 0.0
+                                if cycle_phase >= settings[S["foot_time"]]:
+                                    a_light = settings[S["pinch_angle_light"]]
+                                    heading = wind_from + side * (a_light + f * (settings[S["pinch_angle_strong"]]
+                                                                                 - a_light))
+                                else:
+                                    heading = wind_from + side * settings[S["foot_angle"]]
+                            else:
+                                foot_start = t
                             zn = 3 if shooting == 1 else new_zone
                             if wear == 0 and settings[S["wear_instead_of_tack"]] > 0.5:
                                 # a big turn whose short way crosses head to wind goes round through downwind
@@ -365,7 +395,8 @@ def _build_kernels():
                                 mag = polar_angle(d, polar, 3 * NW, tws)
                             if wear != 0 and ti.abs(twa_h) > PI / 2.0 and tws >= settings[S["wear_centre_wind"]]:
                                 mag = 0.0  # strong wind: the sail crosses dead downwind on the centre line
-                            mag += settings[S["heel_ease"]] * ti.max(ti.abs(s[6]) - settings[S["heel_limit"]], 0.0)
+                            heel_limit = settings[S["pinch_heel_limit"]] if cycling else settings[S["heel_limit"]]
+                            mag += settings[S["heel_ease"]] * ti.max(ti.abs(s[6]) - heel_limit, 0.0)
                             mag = ti.min(mag, limits[1])
                             dlt_cmd = -mag if twa_h >= 0.0 else mag
                         leeway = 0.0
@@ -428,6 +459,7 @@ def _build_kernels():
                 wind_est_x[i], wind_est_y[i] = est[0], est[1]
                 wind_mean_x[i], wind_mean_y[i] = mean_wind[0], mean_wind[1]
                 path_length[i], max_heel[i] = path, heel_max
+                foot_start_time[i], wind_gust[i] = foot_start, gust
 
     @ti.kernel
     def wind_series(n_steps: ti.i32, dt: float, boat_index: ti.i32, wind_par: nd2, omega: nd3, phase: nd3,

@@ -137,13 +137,13 @@ def test_set_autopilot_refuses_far_target(ti_cpu):
 
 
 def _one_decision(engine_cls, heading, course, speed, r, distance, zone, side, mean_wind_from=None,
-                  wearing=0, settings=None):
+                  wearing=0, settings=None, quantities=None, steps=1):
     """One step of the autopilot for boats in steady 8 m/s wind, each set up mid-manoeuvre:
     heading and course (rad from the wind), speed m/s, the target at angle r (rad from the
     wind) and ``distance`` m, in ``zone`` on ``side``; with ``mean_wind_from`` (rad from the
     wind, per boat) the wind estimate is the true wind and its slow mean comes from there;
-    ``wearing`` (-1, 0, +1) a change of tack through downwind under way.
-    Returns the snapshot after the step."""
+    ``wearing`` (-1, 0, +1) a change of tack through downwind under way; ``quantities`` other
+    per-boat values to set (name -> array). Returns the snapshot after ``steps`` steps."""
     n = len(r)
     e = engine_cls(EnsembleSetup.build(n, wind=WindParams(8, 0, 0)), settings=settings)
     if mean_wind_from is not None:
@@ -162,7 +162,9 @@ def _one_decision(engine_cls, heading, course, speed, r, distance, zone, side, m
     e.set("zone", np.full(n, zone, dtype=np.int32))
     e.set("tack_side", np.full(n, side, dtype=np.int32))
     e.set("wearing", np.full(n, wearing, dtype=np.int32))
-    e.advance(1)
+    for name, values in (quantities or {}).items():
+        e.set(name, values)
+    e.advance(steps)
     return e.snapshot()
 
 
@@ -277,3 +279,102 @@ def test_boat_shoots_a_target_just_to_windward(ti_cpu, engine):
         results[label] = (s["status"][0], closest)
     assert results["shoot"][0] == ARRIVED, results
     assert results["no shoot"][0] == RUNNING and results["no shoot"][1] > 12.0, results
+
+
+def _steady_beat_quantities(n, gust):
+    """A wind estimate and mean equal to the steady 8 m/s wind, and the given gust level."""
+    w = WindParams(8, 0, 0)
+    e = NumpyEnsemble(EnsembleSetup.build(n, wind=w))
+    tw = e.wind_at(0.0)
+    return {"wind_est_x": tw[:, 0], "wind_est_y": tw[:, 1], "wind_mean_x": tw[:, 0], "wind_mean_y": tw[:, 1],
+            "wind_gust": np.asarray(gust, dtype=float)}
+
+
+@pytest.mark.parametrize("engine", ["numpy", "taichi"])
+def test_pinch_and_foot_cycle_runs_in_steady_wind_only(ti_cpu, engine):
+    """Beating at 55 deg toward a target dead upwind in steady 8 m/s: 0 s into the cycle the bow
+    bears away to foot_angle (rudder to bear away), 25 s in (past foot_time 20 s) it luffs up to the
+    pinch angle, 60 s in (past foot + pinch) the cycle starts again with a foot. With a gust level
+    above pinch_max_gust it beats as before (heading 55 deg: no heading error)."""
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
+    q = _steady_beat_quantities(4, [0.0, 0.0, 0.0, 0.2])
+    q["foot_start_time"] = np.array([0.0, -25.0, -60.0, -25.0])
+    s = _one_decision(cls, math.radians(55), math.radians(80), 3.0, np.zeros(4), 300.0, zone=1, side=1,
+                      quantities=q)
+    foot, pinch, restarted, gusty = s["rudder_cmd"]
+    # positive rudder turns the boat clockwise, toward the wind on side +1: luffing up
+    assert foot < gusty < pinch, s["rudder_cmd"]
+    assert restarted == pytest.approx(foot)
+    np.testing.assert_allclose(s["foot_start_time"], [0.0, -25.0, 0.0, 0.0])
+    # the pinch eases the sail only beyond pinch_heel_limit: at 45 deg of heel the gusty boat's is eased
+    q["beta"] = np.full(4, -math.radians(45.0))
+    s = _one_decision(cls, math.radians(55), math.radians(80), 3.0, np.zeros(4), 300.0, zone=1, side=1,
+                      quantities=q)
+    assert abs(s["sail_cmd"][3]) > abs(s["sail_cmd"][1]) + 0.1, s["sail_cmd"]
+
+
+def test_taichi_matches_numpy_through_a_pinch(ti_cpu):
+    """Both engines, lane by lane, through the change from foot to pinch (0.5 s in) in winds where the
+    pinch angle and time are interpolated between their light and strong values (8 and 12 m/s)."""
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    speeds = [6.0, 9.0, 10.5, 12.0]
+    setup = EnsembleSetup.build(4, wind=[WindParams(v, 0, 0) for v in speeds])
+    snaps = []
+    for cls in (NumpyEnsemble, TaichiEnsemble):
+        e = cls(setup)
+        tw = e.wind_at(0.0)
+        wind_from = np.arctan2(-tw[:, 1], -tw[:, 0])
+        e.set_polar_angles(REFERENCE_LIKE_ANGLES)
+        e.set("alpha", wind_from + math.radians(84))
+        e.set("vx", 2.5 * np.cos(wind_from + math.radians(95)))
+        e.set("vy", 2.5 * np.sin(wind_from + math.radians(95)))
+        e.set_autopilot(True, 800 * np.cos(wind_from), 800 * np.sin(wind_from))
+        for name, values in (("wind_est_x", tw[:, 0]), ("wind_est_y", tw[:, 1]), ("wind_mean_x", tw[:, 0]),
+                             ("wind_mean_y", tw[:, 1]), ("wind_gust", np.zeros(4)),
+                             ("foot_start_time", np.full(4, -19.5)), ("zone", np.ones(4, dtype=np.int32))):
+            e.set(name, values)
+        e.advance(100)
+        snaps.append(e.snapshot())
+    a, b = snaps
+    for name in ("x", "y", "alpha", "beta", "rudder_cmd", "sail_cmd", "wind_gust", "foot_start_time"):
+        np.testing.assert_allclose(a[name], b[name], rtol=1e-7, atol=1e-9, err_msg=name)
+    assert (a["foot_start_time"] == -19.5).all()  # still the first cycle: every boat is pinching
+    assert (a["zone"] == 1).all()
+
+
+def test_pinch_and_foot_gains_to_windward_in_steady_wind(ti_cpu):
+    """Steady 8 m/s, a target 1,000 m dead upwind, the boat on a beat with its wind estimate settled:
+    over 300 s the pinch-and-foot cycle makes far more to windward than the plain beat
+    (measured: +49 m against -13 m)."""
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    gained = {}
+    for label, settings in (("cycle", AutopilotSettings()), ("plain", AutopilotSettings(pinch_max_gust=0.0))):
+        e = TaichiEnsemble(EnsembleSetup.build(1, wind=WindParams(8, 0, 0)), settings=settings)
+        e.set_polar_angles(REFERENCE_LIKE_ANGLES)
+        for name, values in _steady_beat_quantities(1, [0.0]).items():
+            e.set(name, values)
+        e.set("alpha", np.full(1, WIND_FROM + math.radians(80)))
+        e.set_autopilot(True, 1000.0 * math.cos(WIND_FROM), 1000.0 * math.sin(WIND_FROM))
+        e.advance(int(round(300.0 / e.dt)))
+        s = e.snapshot()
+        assert s["status"][0] == RUNNING
+        gained[label] = s["x"][0] * math.cos(WIND_FROM) + s["y"][0] * math.sin(WIND_FROM)
+    assert gained["cycle"] > gained["plain"] + 30.0, gained
+    assert gained["cycle"] > 30.0, gained
+
+
+def test_pinch_cycle_calibration_keeps_the_cycle_only_where_it_gains(ti_cpu):
+    """The reference boat's cycle gains at 8 m/s; a 'cycle' that pinches to 10 deg off the wind (in
+    irons, the boat drifts back) gains nowhere, so the calibration switches it off everywhere."""
+    from taichi_sail.polar import calibrate_pinch_cycle
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    good = calibrate_pinch_cycle([BoatParams()], [REFERENCE_LIKE_ANGLES], TaichiEnsemble)[0]
+    assert good[2] == 1.0, good  # POLAR_WIND_SPEEDS[2] = 8 m/s
+    bad_settings = AutopilotSettings(pinch_angle_light=math.radians(10.0), pinch_angle_strong=math.radians(10.0))
+    bad = calibrate_pinch_cycle([BoatParams()], [REFERENCE_LIKE_ANGLES], TaichiEnsemble, settings=bad_settings)[0]
+    assert bad == (0.0,) * 5, bad

@@ -13,6 +13,7 @@ import argparse
 import math
 
 import numpy as np
+from acceptance_issue3 import settings_from_args, wind_speeds_from_arg  # tools/ is on the path
 
 from taichi_sail import runtime
 from taichi_sail.engine import ARRIVED, EnsembleSetup
@@ -24,15 +25,19 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--distance", type=float, default=900.0)
     ap.add_argument("--duration", type=float, default=1800.0)
+    ap.add_argument("--speeds", default="4,8,12", help="true wind speeds, m/s, comma-separated (default 4,8,12)")
+    ap.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE")
     args = ap.parse_args()
+    settings = settings_from_args(ap, args.setting)
+    speeds = wind_speeds_from_arg(ap, args.speeds)
     runtime.init("cpu", "f64")
     from taichi_sail.taichi_engine import TaichiEnsemble
 
     angles = autopilot_angles([BoatParams()], TaichiEnsemble)[0]
     dist = args.distance
     print("wind m/s  upwind: closing  along wind (tacks)   downwind: closing  along wind (gybes)")
-    for speed in (4.0, 8.0, 12.0):
-        e = TaichiEnsemble(EnsembleSetup.build(2, wind=WindParams(speed, 0, 0)))
+    for speed in speeds:
+        e = TaichiEnsemble(EnsembleSetup.build(2, wind=WindParams(speed, 0, 0)), settings=settings)
         e.set_polar_angles(angles)
         w = e.wind_at(0)[0]
         wind_from = math.atan2(-w[1], -w[0])

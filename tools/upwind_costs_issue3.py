@@ -12,7 +12,7 @@ import argparse
 import dataclasses
 import math
 
-from acceptance_issue3 import settings_from_args  # tools/ is on the path when a tool runs
+from acceptance_issue3 import settings_from_args, wind_speeds_from_arg  # tools/ is on the path when a tool runs
 
 from taichi_sail import runtime
 from taichi_sail.engine import EnsembleSetup
@@ -25,14 +25,16 @@ START, MEASURE, DISTANCE = 100.0, 1500.0, 1000.0
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE")
+    ap.add_argument("--speeds", default="4,8,12", help="true wind speeds, m/s, comma-separated (default 4,8,12)")
     args = ap.parse_args()
+    speeds = wind_speeds_from_arg(ap, args.speeds)
     base = settings_from_args(ap, args.setting, fixed=("beat_corridor",))
     runtime.init("cpu", "f64")
     from taichi_sail.taichi_engine import TaichiEnsemble
 
     angles = autopilot_angles([BoatParams()], TaichiEnsemble)[0]
     print("wind m/s  start m  legs VMG m/s  with tacks VMG m/s (tacks)  m per tack  max heel deg")
-    for speed in (4.0, 8.0, 12.0):
+    for speed in speeds:
         runs = []
         for corridor in (300.0, 1e5):
             e = TaichiEnsemble(EnsembleSetup.build(1, wind=WindParams(speed, 0, 0)),
