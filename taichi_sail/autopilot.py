@@ -12,6 +12,8 @@ Every step, for a boat in MODE_TARGET:
 1. True wind from the wind triangle, ``tw = aw R(alpha) + v`` (world frame), low-pass
    filtered with time constant ``wind_time_constant``; it blows *from* ``theta``. A second,
    slow filter (``mean_wind_time_constant``) gives the mean wind, from ``theta_m``.
+1b. The gust level: |estimate - mean| / |mean|, low-passed with the same slow time constant,
+   GUST_START before the first measurement.
 2. Bearing b and distance d to the target; d <= arrival radius ends the run (ARRIVED).
 3. Signed true wind angle of the target, ``r = wrap(b - theta)``. With the polar's best
    upwind-VMG angle A, the course C made good there (A plus the leeway; about 90 deg for the
@@ -40,6 +42,13 @@ Every step, for a boat in MODE_TARGET:
      higher by the shortfall, ``lay + reach_margin - |r|`` (height banked against a header);
      never closer to the wind than A (there the sail is trimmed as on a beat); s follows the
      side the wind is on.
+   Pinch and foot: on a beat (not shooting, not wearing, beyond ``final_approach``), while the
+   gust level (step 1b) is below ``pinch_max_gust min(1, pinch_wind_light / tws)`` and the
+   design's calibration keeps the cycle at this wind speed (``PolarAngles.pinch_cycle``), the
+   heading is theta + s ``foot_angle`` for ``foot_time``, then theta + s (pinch angle) for the
+   pinch time (``pinch_angle_light`` / ``pinch_time_light`` up to ``pinch_wind_light``, the
+   ``_strong`` values from ``pinch_wind_strong``, linear in between), and again; the clock
+   (``foot_start_time``) restarts whenever the cycle is not running.
    A boat leaving a beat or a run keeps its side; re-entering uses it again (no chatter).
    With ``wear_instead_of_tack``, a change of tack, and any turn of over 90 deg whose short
    way crosses head to wind, goes round through downwind (``wearing`` holds the direction).
@@ -53,8 +62,8 @@ Every step, for a boat in MODE_TARGET:
    wind); while wearing with the wind abaft the beam in at least ``wear_centre_wind``, 0 (the
    centre line: no crash gybe); set to leeward (delta = -sign(twa) |delta|), and eased by
    ``heel_ease`` per radian of heel
-   beyond ``heel_limit`` (the table itself only holds sail angles whose steady heel is within
-   the limit).
+   beyond ``heel_limit`` (``pinch_heel_limit`` while pinching and footing; the table itself only
+   holds sail angles whose steady heel is within ``heel_limit``).
 
 MODE_HEADING holds ``heading_setpoint`` with the same rudder law and leaves the sail at its
 command (the polar's runs). MODE_MANUAL follows ``command()``.
@@ -143,8 +152,12 @@ class AutopilotSettings:
         against the polar's steady best of +0.001 m/s (``docs/autopilot.md``). The cycle runs only at
         the wind speeds where the design's calibration found it gains (``PolarAngles.pinch_cycle``).
     pinch_max_gust : the cycle runs only while the boat's gust level (``wind_gust``: |wind estimate -
-        mean wind| / |mean wind|, low-passed with ``mean_wind_time_constant``) is at most this: in
-        gusts and shifts it loses to the plain beat, which plays the shifts (0: never).
+        mean wind| / |mean wind|, low-passed with ``mean_wind_time_constant``) is below this, times
+        ``min(1, pinch_wind_light / tws)``: in gusts and shifts it loses to the plain beat, which
+        plays the shifts (at 8 / 1 / 0.2 the level is 0.13-0.18), and in strong wind a gust of the
+        same relative size heels the boat more (at 12 / 0.5 / 0.1 cycling with 0.12 unscaled capsized
+        1-4 % of the upwind boats, scaled 0-1 %). In steady wind the level settles at 0.02-0.03
+        (0: never cycle).
     pinch_heel_limit : the heel limit, rad, while the cycle runs (``heel_limit`` otherwise): in steady
         wind no gust comes to knock the boat down, and at 12 m/s the cycle needs 45-50 deg of heel.
     """
@@ -178,7 +191,7 @@ class AutopilotSettings:
     pinch_time_strong: float = 15.0
     pinch_wind_light: float = 8.0
     pinch_wind_strong: float = 12.0
-    pinch_max_gust: float = 0.06
+    pinch_max_gust: float = 0.12
     pinch_heel_limit: float = math.radians(50.0)
 
     def __post_init__(self):
@@ -420,7 +433,9 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     heading = np.where(new_zone == ZONE_DIRECT, direct, beat_heading)
     # pinch and foot on a beat in steady wind: bear away to build speed, luff up to turn it to windward
     cycling = (target & (new_zone == ZONE_BEAT) & ~shooting & (q["wearing"] == 0) & ~near
-               & (q["wind_gust"] <= s[SETTING_INDEX["pinch_max_gust"]]) & (at_speed(CYCLE_COLUMN) >= 0.5))
+               & (q["wind_gust"] < s[SETTING_INDEX["pinch_max_gust"]]
+                  * np.minimum(1.0, s[SETTING_INDEX["pinch_wind_light"]] / np.maximum(tws, 1e-9)))
+               & (at_speed(CYCLE_COLUMN) >= 0.5))
     light, strong = s[SETTING_INDEX["pinch_wind_light"]], s[SETTING_INDEX["pinch_wind_strong"]]
     f = np.clip((tws - light) / np.maximum(strong - light, PINCH_WIND_SPAN_MIN), 0.0, 1.0)
     pinch_time = s[SETTING_INDEX["pinch_time_light"]] + f * (s[SETTING_INDEX["pinch_time_strong"]]

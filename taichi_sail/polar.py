@@ -206,7 +206,8 @@ def calibrate_pinch_cycle(designs: Sequence[BoatParams], angles: Sequence[PolarA
     A capsize counts as no gain.
     """
     designs, angles = list(designs), list(angles)
-    settings = dataclasses.replace(settings or AutopilotSettings(), beat_corridor=1e5)  # one leg: no tacks
+    # one leg (no tacks); the gust threshold out of the way: the flags alone switch the cycle here
+    settings = dataclasses.replace(settings or AutopilotSettings(), beat_corridor=1e5, pinch_max_gust=10.0)
     speeds = np.asarray(POLAR_WIND_SPEEDS)
     n_speeds = len(speeds)
     boats = [d for d in designs for _ in speeds]

@@ -359,7 +359,8 @@ def _build_kernels():
                                 heading = wind_from + side * angle
                             cycling = (new_zone == 1 and shooting == 0 and wear == 0
                                        and dist >= settings[S["final_approach"]]
-                                       and gust <= settings[S["pinch_max_gust"]]
+                                       and gust < settings[S["pinch_max_gust"]]
+                                       * ti.min(1.0, settings[S["pinch_wind_light"]] / tws)
                                        and polar_angle(d, polar, CYCLE_COL, tws) >= 0.5)
                             if cycling:
                                 # pinch and foot in steady wind (autopilot.AutopilotSettings.foot_angle)
