@@ -1,12 +1,13 @@
 """Issue 3, steady wind: the autopilot's VMG toward a target 900 m dead upwind and one dead
-downwind at 4, 8 and 12 m/s (sigma 0), to compare with the polar's best VMGs.
+downwind at 4, 8 and 12 m/s (or ``--speeds``; sigma 0), to compare with the polar's best VMGs.
 
 Two figures per run: the closing speed, (distance at the start - distance at the end) / time, and
 the speed made good along the wind (the polar's VMG): the boat's progress up or down the wind
 divided by the time. On a beat to a target 900 m upwind the boat is often 1,000 m across the wind
 at the end, which the closing speed counts against it and the polar's VMG does not.
 
-Usage: .venv/bin/python tools/steady_vmg_issue3.py [--distance 900]
+Usage: .venv/bin/python tools/steady_vmg_issue3.py [--distance 900] [--duration 1800]
+       [--speeds 4,6,8,10,12] [--setting NAME=VALUE ...]
 """
 
 import argparse

@@ -1,0 +1,78 @@
+"""Issue 3, steady wind: the track of one boat beating with and without the pinch-and-foot cycle.
+
+A boat starts from rest toward a target 900 m dead upwind in steady wind and sails for
+``--duration`` s, once with the autopilot's defaults (the cycle runs once the gust level has
+settled, about 100 s in) and once with ``pinch_max_gust=0`` (never). The picture shows both
+tracks with the wind blowing from the top of the page, and prints the progress to windward.
+
+Usage: .venv/bin/python tools/pinch_track_issue3.py [--wind 8] [--duration 900]
+       [--out docs/images/pinch_and_foot.png]
+"""
+
+import argparse
+import dataclasses
+import math
+
+import numpy as np
+
+from taichi_sail import runtime
+from taichi_sail.autopilot import AutopilotSettings
+from taichi_sail.engine import EnsembleSetup
+from taichi_sail.params import BoatParams, WindParams
+from taichi_sail.polar import autopilot_angles
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--wind", type=float, default=8.0, help="true wind speed, m/s, in [4, 12]")
+    ap.add_argument("--duration", type=float, default=900.0, help="seconds sailed, in [10, 3600]")
+    ap.add_argument("--out", default="docs/images/pinch_and_foot.png")
+    args = ap.parse_args()
+    if not 4.0 <= args.wind <= 12.0:
+        ap.error(f"--wind: {args.wind:g} is outside the seed's range; expected m/s in [4, 12]")
+    if not 10.0 <= args.duration <= 3600.0:
+        ap.error(f"--duration: {args.duration:g} is not accepted; expected seconds in [10, 3600]")
+    runtime.init("cpu", "f64")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from taichi_sail.taichi_engine import TaichiEnsemble
+
+    angles = autopilot_angles([BoatParams()], TaichiEnsemble)[0]
+    fig, ax = plt.subplots(figsize=(7, 5.5))
+    for label, settings, colour in (("pinch and foot (default)", AutopilotSettings(), "tab:blue"),
+                                    ("plain beat (pinch_max_gust=0)",
+                                     dataclasses.replace(AutopilotSettings(), pinch_max_gust=0.0), "tab:red")):
+        e = TaichiEnsemble(EnsembleSetup.build(1, wind=WindParams(args.wind, 0, 0)), settings=settings)
+        e.set_polar_angles(angles)
+        w = e.wind_at(0)[0]
+        wind_from = math.atan2(-w[1], -w[0])
+        e.set_autopilot(True, 900.0 * math.cos(wind_from), 900.0 * math.sin(wind_from))
+        xs, ys = [0.0], [0.0]
+        for _ in range(int(args.duration)):
+            e.advance(int(round(1.0 / e.dt)))
+            xs.append(e.get("x")[0])
+            ys.append(e.get("y")[0])
+        x, y = np.asarray(xs), np.asarray(ys)
+        # page frame: up = toward the wind, right = 90 deg clockwise of it
+        up = x * math.cos(wind_from) + y * math.sin(wind_from)
+        right = x * math.sin(wind_from) - y * math.cos(wind_from)
+        ax.plot(right, up, color=colour, lw=1.2, label=f"{label}: {up[-1]:+.0f} m to windward")
+        print(f"{label}: {up[-1]:+.1f} m to windward in {args.duration:.0f} s ({up[-1] / args.duration:+.3f} m/s)")
+    ax.annotate("", xy=(0.93, 0.80), xytext=(0.93, 0.95), xycoords="axes fraction",
+                arrowprops={"arrowstyle": "->", "lw": 2})
+    ax.text(0.91, 0.87, "wind", transform=ax.transAxes, ha="right")
+    ax.set_xlabel("across the wind, m")
+    ax.set_ylabel("to windward, m")
+    ax.set_title(f"Reference boat, steady {args.wind:g} m/s, target 900 m dead upwind, {args.duration:.0f} s")
+    ax.legend(loc="lower left", fontsize=9)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(args.out, dpi=110)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
