@@ -298,10 +298,13 @@ AUTOPILOT_INTS = ("mode", "tack_side", "tacks", "gybes", "zone", "wearing")
 counter-clockwise of the direction the wind comes from, -1: clockwise), tacks and gybes made, ZONE_*,
 and the turn direction (+1 counter-clockwise, -1 clockwise, 0 none) while changing tack through downwind."""
 
-GUST_START = 0.3
+GUST_START = 0.2
 """The gust level, |wind estimate - mean wind| / |mean wind| low-passed with the mean's time constant,
 a boat assumes before it has measured any: about that of a gusty wind (at 8 / 1 / 0.2 it settles at
-0.13-0.18, in steady wind at 0.02-0.03), so that no pinch-and-foot cycle starts in gusts."""
+0.13-0.18, in steady wind at 0.02-0.03), so that no pinch-and-foot cycle starts in gusts. Lower is
+not safe (at 8 / 1 / 0.2 the 5th percentile at 150 s is 0.146 from 0.2); higher delays the cycle
+in steady wind (from 0.3 it starts about 250 s in at 12 m/s, from 0.2 about 140 s, and every
+second before it the heel-limited plain beat there loses 0.18 m/s)."""
 
 PINCH_WIND_SPAN_MIN = 1e-6
 """m/s: the least span between pinch_wind_light and pinch_wind_strong the interpolation divides by."""

@@ -259,7 +259,9 @@ def test_boat_shoots_a_target_just_to_windward(ti_cpu, engine):
 
     cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
     results = {}
-    for label, settings in (("shoot", AutopilotSettings()), ("no shoot", AutopilotSettings(shoot_coast=0.0))):
+    # without pinch and foot, which would start in this steady wind about 90 s in and pinch too
+    for label, settings in (("shoot", AutopilotSettings(pinch_max_gust=0.0)),
+                            ("no shoot", AutopilotSettings(shoot_coast=0.0, pinch_max_gust=0.0))):
         e = cls(EnsembleSetup.build(1, wind=WindParams(8, 0, 0)), settings=settings)
         e.set_polar_angles(REFERENCE_LIKE_ANGLES)
         e.set_autopilot(True, 1000.0 * math.cos(WIND_FROM), 1000.0 * math.sin(WIND_FROM))
