@@ -441,10 +441,13 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
                & (at_speed(CYCLE_COLUMN) >= 0.5))
     light, strong = s[SETTING_INDEX["pinch_wind_light"]], s[SETTING_INDEX["pinch_wind_strong"]]
     f = np.clip((tws - light) / np.maximum(strong - light, PINCH_WIND_SPAN_MIN), 0.0, 1.0)
-    pinch_time = s[SETTING_INDEX["pinch_time_light"]] + f * (s[SETTING_INDEX["pinch_time_strong"]]
-                                                              - s[SETTING_INDEX["pinch_time_light"]])
-    pinch_angle = s[SETTING_INDEX["pinch_angle_light"]] + f * (s[SETTING_INDEX["pinch_angle_strong"]]
-                                                                - s[SETTING_INDEX["pinch_angle_light"]])
+
+    def light_to_strong(name):
+        """Setting ``name``'s _light value, moved by f toward its _strong value."""
+        low = s[SETTING_INDEX[name + "_light"]]
+        return low + f * (s[SETTING_INDEX[name + "_strong"]] - low)
+
+    pinch_time, pinch_angle = light_to_strong("pinch_time"), light_to_strong("pinch_angle")
     foot_time = s[SETTING_INDEX["foot_time"]]
     restart = ~cycling | (t - q["foot_start_time"] >= foot_time + pinch_time)
     q["foot_start_time"] = np.where(active & target & restart, t, q["foot_start_time"])

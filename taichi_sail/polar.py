@@ -238,6 +238,19 @@ def calibrate_pinch_cycle(designs: Sequence[BoatParams], angles: Sequence[PolarA
 
 _memory: dict[str, PolarAngles] = {}
 
+
+def _angles_to_json(angles: PolarAngles) -> dict:
+    """Every PolarAngles field as (nested) lists, for the disk cache."""
+    return {f.name: np.asarray(getattr(angles, f.name), dtype=float).tolist() for f in dataclasses.fields(angles)}
+
+
+def _angles_from_json(data: dict) -> PolarAngles:
+    """The inverse of ``_angles_to_json`` (the fields back as nested tuples); KeyError if one is missing."""
+    def as_tuple(value):
+        return tuple(as_tuple(v) for v in value) if isinstance(value, list) else value
+
+    return PolarAngles(**{f.name: as_tuple(data[f.name]) for f in dataclasses.fields(PolarAngles)})
+
 AUTOPILOT_POLAR_GRID = {"sail_deg": SAIL_DEG, "duration": 240.0, "measure": 120.0}
 """The autopilot's own polar has shorter runs than ``taichi-sail polar`` so that a new design
 costs seconds, not minutes; the sail angles stay 5 deg apart (the best beat trim is a narrow
@@ -259,13 +272,9 @@ def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: Autop
         path = _cache_dir() / f"{k}.json"
         if use_disk and path.is_file():
             try:
-                data = json.loads(path.read_text())
-                _memory[k] = PolarAngles(tuple(data["beat_angle"]), tuple(data["run_angle"]),
-                                         tuple(map(tuple, data["sail"])), tuple(data["beat_sail"]),
-                                         tuple(data["run_sail"]), tuple(data["beat_course"]),
-                                         tuple(data["pinch_cycle"]))
+                _memory[k] = _angles_from_json(json.loads(path.read_text()))
                 continue
-            except (OSError, ValueError, KeyError):
+            except (OSError, ValueError, KeyError, TypeError):
                 pass
         if d not in missing:
             missing.append(d)
@@ -273,21 +282,15 @@ def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: Autop
         polar = compute_polar(missing, make_engine, dt=dt, settings=settings, **AUTOPILOT_POLAR_GRID)
         angles = [polar.autopilot_angles(i) for i in range(len(missing))]
         cycles = calibrate_pinch_cycle(missing, angles, make_engine, settings=settings, dt=dt)
+        key_of = dict(zip(designs, keys))
         for d, a, cycle in zip(missing, angles, cycles):
-            k = _cache_key(d, settings, dt)
+            k = key_of[d]
             _memory[k] = dataclasses.replace(a, pinch_cycle=cycle)
             if use_disk:
                 try:
                     _cache_dir().mkdir(parents=True, exist_ok=True)
                     tmp = _cache_dir() / f".{k}.{os.getpid()}.tmp"
-                    tmp.write_text(json.dumps({"beat_angle": list(_memory[k].beat_angle),
-                                               "run_angle": list(_memory[k].run_angle),
-                                               "sail": [list(r) for r in _memory[k].sail],
-                                               "beat_sail": list(_memory[k].beat_sail),
-                                               "run_sail": list(_memory[k].run_sail),
-                                               "beat_course": list(_memory[k].beat_course),
-                                               "pinch_cycle": list(_memory[k].pinch_cycle),
-                                               "boat": d.as_dict()}))
+                    tmp.write_text(json.dumps({**_angles_to_json(_memory[k]), "boat": d.as_dict()}))
                     os.replace(tmp, _cache_dir() / f"{k}.json")
                 except OSError:
                     pass  # a read-only home only costs recomputation

@@ -56,17 +56,17 @@ def settings_from_args(parser: argparse.ArgumentParser, items, fixed=()) -> Auto
         parser.error(f"--setting: {err}")
 
 
-def wind_speeds_from_arg(parser: argparse.ArgumentParser, text: str) -> list[float]:
-    """The ``--speeds`` list, m/s; a speed that is not a number in the seed's range [4, 12] ends the
-    tool with parser.error."""
+def wind_speeds_from_arg(parser: argparse.ArgumentParser, text: str, option: str = "--speeds") -> list[float]:
+    """The comma-separated wind speeds of ``option``, m/s; a speed that is not a number in the seed's
+    range [4, 12] ends the tool with parser.error."""
     speeds = []
     for item in text.split(","):
         try:
             speed = float(item)
         except ValueError:
-            parser.error(f"--speeds: {item!r} is not a number; expected comma-separated m/s in [4, 12]")
+            parser.error(f"{option}: {item!r} is not a number; expected comma-separated m/s in [4, 12]")
         if not 4.0 <= speed <= 12.0:
-            parser.error(f"--speeds: {speed:g} is outside the seed's range; expected m/s in [4, 12]")
+            parser.error(f"{option}: {speed:g} is outside the seed's range; expected m/s in [4, 12]")
         speeds.append(speed)
     return speeds
 

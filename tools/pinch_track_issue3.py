@@ -10,10 +10,10 @@ Usage: .venv/bin/python tools/pinch_track_issue3.py [--wind 8] [--duration 900]
 """
 
 import argparse
-import dataclasses
 import math
 
 import numpy as np
+from acceptance_issue3 import wind_speeds_from_arg  # tools/ is on the path when a tool runs
 
 from taichi_sail import runtime
 from taichi_sail.autopilot import AutopilotSettings
@@ -24,12 +24,11 @@ from taichi_sail.polar import autopilot_angles
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--wind", type=float, default=8.0, help="true wind speed, m/s, in [4, 12]")
+    ap.add_argument("--wind", default="8", help="true wind speed, m/s, in [4, 12]")
     ap.add_argument("--duration", type=float, default=900.0, help="seconds sailed, in [10, 3600]")
     ap.add_argument("--out", default="docs/images/pinch_and_foot.png")
     args = ap.parse_args()
-    if not 4.0 <= args.wind <= 12.0:
-        ap.error(f"--wind: {args.wind:g} is outside the seed's range; expected m/s in [4, 12]")
+    args.wind = wind_speeds_from_arg(ap, args.wind, option="--wind")[0]
     if not 10.0 <= args.duration <= 3600.0:
         ap.error(f"--duration: {args.duration:g} is not accepted; expected seconds in [10, 3600]")
     runtime.init("cpu", "f64")
@@ -42,9 +41,9 @@ def main():
 
     angles = autopilot_angles([BoatParams()], TaichiEnsemble)[0]
     fig, ax = plt.subplots(figsize=(7, 5.5))
-    for label, settings, colour in (("pinch and foot (default)", AutopilotSettings(), "tab:blue"),
-                                    ("plain beat (pinch_max_gust=0)",
-                                     dataclasses.replace(AutopilotSettings(), pinch_max_gust=0.0), "tab:red")):
+    runs = (("pinch and foot (default)", AutopilotSettings(), "tab:blue"),
+            ("plain beat (pinch_max_gust=0)", AutopilotSettings(pinch_max_gust=0.0), "tab:red"))
+    for label, settings, colour in runs:
         e = TaichiEnsemble(EnsembleSetup.build(1, wind=WindParams(args.wind, 0, 0)), settings=settings)
         e.set_polar_angles(angles)
         w = e.wind_at(0)[0]
