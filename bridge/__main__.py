@@ -4,7 +4,7 @@ so they do not depend on every other subcommand's plug-in loading)."""
 import argparse
 import sys
 
-from taichi_sail.cli_common import run_command
+from taichi_sail.cli.common import run_command
 
 from .cli import register
 

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from taichi_sail.engine import ARRIVED, RUNNING
+from taichi_sail.engines.api import ARRIVED, RUNNING
 
 from .frames import sheeted_sail_angle, wind_from_hull, wrap_pi
 

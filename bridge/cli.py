@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from taichi_sail.cli_common import (
+from taichi_sail.cli.common import (
     UsageError,
     add_boat_options,
     add_wind_options,
@@ -79,7 +79,7 @@ def _signing_key(args) -> bytes | None:
 
 
 def run(args) -> int:
-    from taichi_sail.params import check_real
+    from taichi_sail.model.params import check_real
 
     from . import frames
     from .links import open_link
@@ -117,8 +117,8 @@ def run(args) -> int:
             print(f"taichi-sail bridge: {name} {value:g} from {args.params} (the command line's "
                   f"{overrides[name]:g} is not used)", file=sys.stderr)
 
-    from taichi_sail import runtime
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines import runtime
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     from .protocol import Protocol
     from .server import Server

@@ -129,7 +129,7 @@ class Home:
     alt_m: float = SITL_HOME[2]
 
     def __post_init__(self):
-        from taichi_sail.params import check_real
+        from taichi_sail.model.params import check_real
 
         object.__setattr__(self, "lat_deg", check_real("home latitude", self.lat_deg, -89.0, 89.0))
         object.__setattr__(self, "lon_deg", check_real("home longitude", self.lon_deg, -180.0, 180.0))

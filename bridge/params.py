@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from taichi_sail.errors import ParameterError
-from taichi_sail.params import BoatParams, WindParams
+from taichi_sail.model.params import BoatParams, WindParams
 
 from .frames import ServoRange
 
@@ -48,11 +48,11 @@ BOAT_PARAM_NAMES = {
 WIND_PARAM_NAMES = {"SIM_WIND_SPD": "mean", "SIM_WIND_SPD_SD": "std", "SIM_WIND_DIR_SD": "dir_std"}
 
 def autopilot_param_names() -> dict[str, str]:
-    """MAVLink name -> field of the engine autopilot's tuning (taichi_sail.autopilot.AutopilotSettings),
+    """MAVLink name -> field of the engine autopilot's tuning (taichi_sail.control.settings.AutopilotSettings),
     in SI units as there, one parameter per field (arrival_radius is WP_RADIUS). Derived from the
     dataclass, so the table follows the autopilot as it changes. Empty without an engine autopilot."""
     try:
-        from taichi_sail.autopilot import AutopilotSettings
+        from taichi_sail.control.settings import AutopilotSettings
     except ImportError:
         return {}
     names = {}
@@ -64,7 +64,7 @@ def autopilot_param_names() -> dict[str, str]:
 
 def _autopilot_bounds(field: str) -> tuple[float, float]:
     """The range AutopilotSettings accepts for a field, read from the error it gives for a huge value."""
-    from taichi_sail.autopilot import AutopilotSettings
+    from taichi_sail.control.settings import AutopilotSettings
 
     try:
         AutopilotSettings(**{field: 1e300})
@@ -99,7 +99,7 @@ def _table() -> tuple[ParamDef, ...]:
         ]
     ap_names = autopilot_param_names()
     if ap_names:  # an engine without its own autopilot: the bridge's fallback pilot has no such tuning
-        from taichi_sail.autopilot import AutopilotSettings
+        from taichi_sail.control.settings import AutopilotSettings
 
         settings = AutopilotSettings()
         for pname, field in ap_names.items():
@@ -211,7 +211,7 @@ class ParamStore:
         names = {p.name: p.doc for p in PARAMS if p.group == "autopilot_tuning"}
         if not names:
             return None
-        from taichi_sail.autopilot import AutopilotSettings
+        from taichi_sail.control.settings import AutopilotSettings
 
         v = self.values if values is None else values
         kwargs = {field: v[pname] for pname, field in names.items()}

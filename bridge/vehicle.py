@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from taichi_sail.engine import ARRIVED, CAPSIZED, NONFINITE, RUNNING, EnsembleSetup
+from taichi_sail.engines.api import ARRIVED, CAPSIZED, NONFINITE, RUNNING, EnsembleSetup
 from taichi_sail.errors import ParameterError
-from taichi_sail.params import check_target
+from taichi_sail.model.params import check_target
 
 from . import frames
 from .autopilot import CONTROL_PERIOD, make_pilot

@@ -1,7 +1,7 @@
 """Angle helpers: wrapping, circular means, and the wind-vector <-> speed/direction maps.
 
 Inside the package every angle is in radians and every wind is a world-frame velocity
-vector ``[w_x, w_y]`` (the direction the air moves *toward*, as ``taichi_sail.wind``
+vector ``[w_x, w_y]`` (the direction the air moves *toward*, as ``taichi_sail.model.wind``
 returns it). The only "from" direction is the reported one: the angle, counter-clockwise
 from world +x, of the direction the wind comes *from*, ``atan2(-w_y, -w_x)``. The model's
 mean wind blows toward -x, so it comes from 0 rad.

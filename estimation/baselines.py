@@ -15,8 +15,8 @@ import math
 
 import numpy as np
 
-from taichi_sail.params import BoatParams, WindParams
-from taichi_sail.wind import softplus
+from taichi_sail.model.params import BoatParams, WindParams
+from taichi_sail.model.wind import softplus
 
 from .sensors import Stream, masthead_height
 

@@ -7,8 +7,8 @@ import argparse
 import math
 import sys
 
-from taichi_sail.cli_common import UsageError, add_boat_options, boat_from_args, integer, number
-from taichi_sail.params import check_real
+from taichi_sail.cli.common import UsageError, add_boat_options, boat_from_args, integer, number
+from taichi_sail.model.params import check_real
 
 NOISE_OPTIONS = {
     # option: (SensorNoise field, unit shown, factor from the unit to SI)
@@ -71,8 +71,8 @@ def register_eval(sub) -> None:
 
 
 def run_eval(args) -> int:
-    from taichi_sail import runtime
-    from taichi_sail.io_util import atomic_text, prepare_out_dir
+    from taichi_sail.cli.output import atomic_text, prepare_out_dir
+    from taichi_sail.engines import runtime
 
     from .evaluate import EvalConfig, evaluate, markdown, plot_traces, to_json
     from .scenarios import SCENARIOS

@@ -19,8 +19,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from scipy.stats import chi2
 
-from taichi_sail.engine import RUNNING
-from taichi_sail.params import BoatParams, WindParams
+from taichi_sail.engines.api import RUNNING
+from taichi_sail.model.params import BoatParams, WindParams
 
 from . import baselines
 from .angles import speed_direction_sigma, wind_speed_from, wind_vector, wrap
@@ -166,7 +166,7 @@ def evaluate(cfg: EvalConfig, progress=None, jobs: int = 1) -> dict:
 
 def _worker_init(engine: str) -> None:
     if engine == "taichi":
-        from taichi_sail import runtime
+        from taichi_sail.engines import runtime
 
         runtime.init("cpu", "f64", cpu_threads=1)
 

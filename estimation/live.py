@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from taichi_sail.params import BoatParams
+from taichi_sail.model.params import BoatParams
 
 from .angles import wind_vector
 from .mavlink_io import ReorderBuffer, TelemetryReader, compass_from_deg
@@ -118,7 +118,7 @@ def estimate_record(e: WindEstimate, reference=None) -> dict:
 
 
 def register(sub) -> None:
-    from taichi_sail.cli_common import number
+    from taichi_sail.cli.common import number
 
     p = sub.add_parser("estimate-live", help="estimate the true wind from a MAVLink vehicle's telemetry (the bridge)",
                        description="Connect to the MAVLink bridge as a ground station, estimate the true wind with "
@@ -152,8 +152,8 @@ def _request_streams(conn) -> None:
 def run(args) -> int:
     from pymavlink import mavutil
 
-    from taichi_sail.cli_common import UsageError
-    from taichi_sail.params import check_real
+    from taichi_sail.cli.common import UsageError
+    from taichi_sail.model.params import check_real
 
     duration = check_real("--duration", args.duration, 0.0, 1e7)
     every = check_real("--print-every", args.print_every, 0.05, 3600.0)

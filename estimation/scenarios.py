@@ -18,9 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from taichi_sail.engine import RUNNING, EnsembleSetup
+from taichi_sail.engines.api import RUNNING, EnsembleSetup
 from taichi_sail.errors import ParameterError
-from taichi_sail.params import BoatParams, WindParams
+from taichi_sail.model.params import BoatParams, WindParams
 
 from .angles import wrap
 
@@ -154,7 +154,7 @@ def simulate(scenario: Scenario | str, n_runs: int, duration: float, seed: int =
              engine: str = "taichi", use_autopilot: bool | None = None) -> Truth:
     """Sail ``n_runs`` boats (one ensemble, each lane its own wind from ``seed``) and record the truth.
 
-    ``engine`` is 'taichi' (needs ``taichi_sail.runtime.init`` first) or 'numpy'.
+    ``engine`` is 'taichi' (needs ``taichi_sail.engines.runtime.init`` first) or 'numpy'.
     ``use_autopilot`` (passage only): None uses the engine's autopilot if it has one.
     """
     if isinstance(scenario, str):
@@ -163,10 +163,10 @@ def simulate(scenario: Scenario | str, n_runs: int, duration: float, seed: int =
         scenario = SCENARIOS[scenario]
     setup = EnsembleSetup.build(n_runs, boats=boats, wind=winds, seed=seed)
     if engine == "numpy":
-        from taichi_sail.numpy_engine import NumpyEnsemble
+        from taichi_sail.engines.numpy_engine import NumpyEnsemble
         ens = NumpyEnsemble(setup)
     elif engine == "taichi":
-        from taichi_sail.taichi_engine import TaichiEnsemble
+        from taichi_sail.engines.taichi_engine import TaichiEnsemble
         ens = TaichiEnsemble(setup)
     else:
         raise ParameterError("engine", engine, "'taichi' or 'numpy'")

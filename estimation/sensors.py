@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from taichi_sail.errors import ParameterError
-from taichi_sail.params import BoatParams, check_real
+from taichi_sail.model.params import BoatParams, check_real
 
 from .angles import wrap
 

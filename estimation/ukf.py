@@ -31,8 +31,8 @@ from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy.linalg import LinAlgError, cholesky
 from scipy.stats import chi2
 
-from taichi_sail.params import BoatParams
-from taichi_sail.physics import BoatArrays, boat_table, derivative
+from taichi_sail.model.params import BoatParams
+from taichi_sail.model.physics import BoatArrays, boat_table, derivative
 
 from .angles import speed_direction_sigma, wind_speed_from, wrap
 from .sensors import DIMS, KINDS, SensorNoise, masthead_height
@@ -441,7 +441,7 @@ class DynamicsUKF(WindUKF):
     """Estimator 2: without the masthead sensor; the project's dynamics as process model.
 
     State (10): [x, y, v_x, v_y, alpha, alpha_dot, beta, beta_dot, w_x, w_y]. Each predict
-    integrates ``taichi_sail.physics.derivative`` with RK4 for every sigma point at once,
+    integrates ``taichi_sail.model.physics.derivative`` with RK4 for every sigma point at once,
     with the last rudder and sail readings held and the wind of each sigma point held;
     the wind is a random walk. Readings: GNSS, compass, imu, controls. The wind shows only
     through the boat's response to it: heel, leeway, speed and turn response."""

@@ -1,14 +1,14 @@
 """taichi-sail: a 4-degree-of-freedom sailboat simulator (see docs/model.md).
 
-Nothing here initialises Taichi; call ``taichi_sail.runtime.init(arch, precision)`` first
+Nothing here initialises Taichi; call ``taichi_sail.engines.runtime.init(arch, precision)`` first
 (the command line does).
 """
 
 __version__ = "0.1.0"
 
-from .engine import ActuatorLimits, EnsembleSetup  # noqa: E402
-from .errors import ParameterError  # noqa: E402
-from .params import BoatParams, WindParams, check_target  # noqa: E402
+from taichi_sail.engines.api import ActuatorLimits, EnsembleSetup  # noqa: E402
+from taichi_sail.errors import ParameterError  # noqa: E402
+from taichi_sail.model.params import BoatParams, WindParams, check_target  # noqa: E402
 
 __all__ = ["ActuatorLimits", "BoatParams", "EnsembleSetup", "ParameterError", "WindParams", "check_target",
            "__version__"]

@@ -5,26 +5,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-SPEC = Path(__file__).resolve().parents[2] / "shared" / "spec"
-if not SPEC.is_dir():  # CI: a copy of shared/ beside the clone
-    SPEC = Path(__file__).resolve().parents[1].parent / "shared" / "spec"
+DATA = Path(__file__).resolve().parent / "data"
+"""Reference test vectors of the model (docs/model.md, "Reference test vectors")."""
 
 
 @pytest.fixture(scope="session")
-def spec_dir() -> Path:
-    if not SPEC.is_dir():
-        pytest.skip("../shared/spec is not present")
-    return SPEC
+def data_dir() -> Path:
+    return DATA
 
 
 @pytest.fixture(scope="session")
 def ti_cpu():
     """Taichi initialised once for the session: CPU, f64."""
-    from taichi_sail import runtime
+    from taichi_sail.engines import runtime
 
     return runtime.init("cpu", "f64")
 
 
 @pytest.fixture(scope="session")
-def reference_randoms(spec_dir) -> np.ndarray:
-    return np.load(spec_dir / "reference-randoms.npy")
+def reference_randoms() -> np.ndarray:
+    return np.load(DATA / "reference-randoms.npy")

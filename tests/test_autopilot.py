@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from taichi_sail.autopilot import DEFAULT_ANGLES, MODE_TARGET, AutopilotSettings, PolarAngles
-from taichi_sail.engine import ARRIVED, RUNNING, EnsembleSetup
-from taichi_sail.numpy_engine import NumpyEnsemble
-from taichi_sail.params import BoatParams, WindParams
+from taichi_sail.control.settings import DEFAULT_ANGLES, MODE_TARGET, AutopilotSettings, PolarAngles
+from taichi_sail.engines.api import ARRIVED, RUNNING, EnsembleSetup
+from taichi_sail.engines.numpy_engine import NumpyEnsemble
+from taichi_sail.model.params import BoatParams, WindParams
 
 WIND_FROM = math.log1p(math.exp(math.pi)) - math.pi  # steady wind: direction softplus(pi), from = that - pi
 
@@ -29,7 +29,7 @@ REFERENCE_LIKE_ANGLES = PolarAngles(beat_angle=(math.radians(75.0),) * 5, run_an
 
 @pytest.mark.parametrize("angles", [DEFAULT_ANGLES, LEEWAY_ANGLES], ids=["no-leeway", "leeway"])
 def test_taichi_autopilot_matches_numpy_lane_by_lane(ti_cpu, angles):
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     tx, ty = _targets()
     boats = [BoatParams(length=5 + i) for i in range(8)]
@@ -50,7 +50,7 @@ def test_taichi_autopilot_matches_numpy_lane_by_lane(ti_cpu, angles):
 
 def test_autopilot_sees_only_instruments_rudder_turns_toward_heading(ti_cpu):
     """Heading hold: a boat told to hold a heading 30 deg to port of its own ends near it."""
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     e = TaichiEnsemble(EnsembleSetup.build(1, wind=WindParams(8, 0, 0)))
     e.advance(1000)
@@ -62,7 +62,7 @@ def test_autopilot_sees_only_instruments_rudder_turns_toward_heading(ti_cpu):
 
 
 def test_downwind_boats_arrive_with_gybes_and_tracks_record(ti_cpu):
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     setup = EnsembleSetup.build(16, wind=WindParams(8, 1, 0.2), seed=2)
     e = TaichiEnsemble(setup)
@@ -79,7 +79,7 @@ def test_downwind_boats_arrive_with_gybes_and_tracks_record(ti_cpu):
 
 
 def test_upwind_target_means_tacks_never_two_within_ten_seconds(ti_cpu):
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     n = 16
     e = TaichiEnsemble(EnsembleSetup.build(n, wind=WindParams(8, 1, 0.2), seed=4))
@@ -101,7 +101,7 @@ def test_upwind_target_means_tacks_never_two_within_ten_seconds(ti_cpu):
 
 
 def test_arrived_boat_resumes_with_a_new_target(ti_cpu):
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     e = TaichiEnsemble(EnsembleSetup.build(1, wind=WindParams(8, 0, 0)))
     e.set_polar_angles(DEFAULT_ANGLES)
@@ -115,7 +115,7 @@ def test_arrived_boat_resumes_with_a_new_target(ti_cpu):
 
 
 def test_boat_results_do_not_depend_on_ensemble_size(ti_cpu):
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     out = []
     for n in (3, 7):
@@ -173,7 +173,7 @@ def test_beat_laylines_are_drawn_with_the_course_made_good(ti_cpu, engine):
     """Beat angle 55 deg but course made good 80 deg (leeway 25 deg): a boat on a beat tacks
     once the target lies 77 deg (80 - 3) on the other side, not at 52 deg (55 - 3), where
     the tack would leave it short of the target by the leeway."""
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
     r = -np.radians([55.0, 70.0, 78.0, 81.0])
@@ -188,7 +188,7 @@ def test_a_header_makes_the_boat_tack(ti_cpu, engine):
     """Beating on the tack with the wind on its starboard side (side +1) toward a target dead
     upwind, in 8 m/s: the wind has veered 15 deg from its slow mean toward the bow (a header
     beyond header_tack = 10 deg): tack. Headed 5 deg, or lifted 15 deg: hold on."""
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
     mean_from = np.radians([-15.0, -5.0, 15.0])  # the mean wind, rad from the wind now
@@ -207,7 +207,7 @@ def test_wearing_in_strong_wind_crosses_downwind_with_the_sail_centred(ti_cpu, e
     """Wearing, the stern near the wind (heading 160 deg from it): in 8 m/s the sail keeps its
     trim; with wear_centre_wind at 5 m/s (8 m/s counts as strong) it is sheeted to the centre
     line; abeam (100 deg) it is the wind abaft the beam that matters, so only past 90 deg."""
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
     for threshold, expect_centred in ((10.0, False), (5.0, True)):
@@ -223,7 +223,7 @@ def test_a_tight_reach_banks_height(ti_cpu, engine):
     """A target 100 deg off the wind, 10 deg outside the layline (course made good 90 deg):
     with reach_margin 20 deg the boat points 10 deg higher than the bearing and, after 60 s,
     is well to windward of where it is without."""
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
     upwind = {}
@@ -242,7 +242,7 @@ def test_a_tight_reach_banks_height(ti_cpu, engine):
 def test_final_approach_steers_straight_at_a_close_target(ti_cpu, engine):
     """Running on the gybe angle (150 deg) with the target at 170 deg: within 50 m the boat
     steers straight at it (zone direct), farther off it keeps running on its gybe."""
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
     s = _one_decision(cls, math.radians(150), math.radians(150), 6.0, np.radians([170.0, 170.0]),
@@ -255,7 +255,7 @@ def test_boat_shoots_a_target_just_to_windward(ti_cpu, engine):
     """Beating at full speed (about 3 m/s, steady 8 m/s wind) toward a target 40 m on and 17 m to
     windward of its course: on the beat it would pass 17 m off (radius 10 m). Shooting (luffing
     up, the momentum carrying the boat to windward) reaches it; with shooting off it misses."""
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
     results = {}
@@ -298,7 +298,7 @@ def test_pinch_and_foot_cycle_runs_in_steady_wind_only(ti_cpu, engine):
     bears away to foot_angle (rudder to bear away), 25 s in (past foot_time 20 s) it luffs up to the
     pinch angle, 60 s in (past foot + pinch) the cycle starts again with a foot. With a gust level
     above pinch_max_gust it beats as before (heading 55 deg: no heading error)."""
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
     q = _steady_beat_quantities(4, [0.0, 0.0, 0.0, 0.2])
@@ -320,7 +320,7 @@ def test_pinch_and_foot_cycle_runs_in_steady_wind_only(ti_cpu, engine):
 def test_taichi_matches_numpy_through_a_pinch(ti_cpu):
     """Both engines, lane by lane, through the change from foot to pinch (0.5 s in) in winds where the
     pinch angle and time are interpolated between their light and strong values (8 and 12 m/s)."""
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     speeds = [6.0, 9.0, 10.5, 12.0]
     setup = EnsembleSetup.build(4, wind=[WindParams(v, 0, 0) for v in speeds])
@@ -351,7 +351,7 @@ def test_pinch_and_foot_gains_to_windward_in_steady_wind(ti_cpu):
     """Steady 8 m/s, a target 1,000 m dead upwind, the boat on a beat with its wind estimate settled:
     over 300 s the pinch-and-foot cycle makes far more to windward than the plain beat
     (measured: +49 m against -13 m)."""
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     gained = {}
     for label, settings in (("cycle", AutopilotSettings()), ("plain", AutopilotSettings(pinch_max_gust=0.0))):
@@ -372,8 +372,8 @@ def test_pinch_and_foot_gains_to_windward_in_steady_wind(ti_cpu):
 def test_pinch_cycle_calibration_keeps_the_cycle_only_where_it_gains(ti_cpu):
     """The reference boat's cycle gains at 8 m/s; a 'cycle' that pinches to 10 deg off the wind (in
     irons, the boat drifts back) gains nowhere, so the calibration switches it off everywhere."""
-    from taichi_sail.polar import calibrate_pinch_cycle
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.analysis.polar import calibrate_pinch_cycle
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     good = calibrate_pinch_cycle([BoatParams()], [REFERENCE_LIKE_ANGLES], TaichiEnsemble)[0]
     assert good[2] == 1.0, good  # POLAR_WIND_SPEEDS[2] = 8 m/s

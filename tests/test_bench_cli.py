@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from taichi_sail.bench import format_table, sizes_type
-from taichi_sail.cli import main
+from taichi_sail.analysis.bench import format_table, sizes_type
+from taichi_sail.cli.main import main
 
 
 def test_bench_quick_writes_json_and_prints_a_table(tmp_path, capsys):

@@ -286,7 +286,7 @@ def test_taichi_sail_bridge_command():
     import subprocess
     import sys
 
-    r = subprocess.run([sys.executable, "-m", "taichi_sail.cli", "bridge", "--link", "tcpin:127.0.0.1:0",
+    r = subprocess.run([sys.executable, "-m", "taichi_sail", "bridge", "--link", "tcpin:127.0.0.1:0",
                         "--duration", "0.5"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert "bridge: ready" in r.stderr and "stopped after" in r.stderr

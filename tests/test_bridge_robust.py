@@ -22,7 +22,7 @@ from bridge.vehicle import MANUAL, Vehicle
 
 @pytest.fixture(scope="module")
 def proto(ti_cpu):
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     v = Vehicle(ParamStore(), frames.Home(), seed=0, make_engine=TaichiEnsemble)
     p = Protocol(v)

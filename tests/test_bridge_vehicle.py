@@ -14,7 +14,7 @@ from taichi_sail.errors import ParameterError
 
 @pytest.fixture
 def vehicle(ti_cpu, tmp_path):
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     return Vehicle(ParamStore(tmp_path / "params.json"), frames.Home(), seed=3, make_engine=TaichiEnsemble)
 
@@ -161,7 +161,7 @@ def test_autopilot_tuning_applies_at_restart(vehicle):
 def test_wind_source_estimate(ti_cpu):
     """--wind-source estimate: WIND reports the wind estimator's vector, fed from the simulation."""
     live = pytest.importorskip("estimation.live")
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     v = Vehicle(ParamStore(), frames.Home(), seed=2, make_engine=TaichiEnsemble,
                 make_estimator=lambda boat, seed: live.WindEstimatorService(boat, seed=seed))

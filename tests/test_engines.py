@@ -10,10 +10,10 @@ import textwrap
 import numpy as np
 import pytest
 
-from taichi_sail.engine import CAPSIZED, NONFINITE, RUNNING, EnsembleSetup
-from taichi_sail.numpy_engine import NumpyEnsemble
-from taichi_sail.params import BoatParams, WindParams
-from taichi_sail.wind import draw_randoms
+from taichi_sail.engines.api import CAPSIZED, NONFINITE, RUNNING, EnsembleSetup
+from taichi_sail.engines.numpy_engine import NumpyEnsemble
+from taichi_sail.model.params import BoatParams, WindParams
+from taichi_sail.model.wind import draw_randoms
 
 F32_BOUND = 1e-4
 """f32 Taichi against f64 NumPy after 60 s: |a - b| <= F32_BOUND * max(1, |b|) for every state element
@@ -38,7 +38,7 @@ def lane_error(a, b):
 
 @pytest.fixture(scope="module")
 def taichi(ti_cpu):
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     return TaichiEnsemble
 
@@ -67,9 +67,9 @@ F32_SCRIPT = textwrap.dedent("""
     import numpy as np
     sys.path.insert(0, {tests!r})
     from test_engines import mixed_setup, lane_error
-    from taichi_sail import runtime
-    from taichi_sail.numpy_engine import NumpyEnsemble
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines import runtime
+    from taichi_sail.engines.numpy_engine import NumpyEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
     runtime.init("cpu", "f32")
     setup, rudder, sail = mixed_setup(12)
     ti_ens, np_ens = TaichiEnsemble(setup), NumpyEnsemble(setup)
@@ -195,10 +195,10 @@ def test_taichi_state_is_one_array_per_quantity_and_set_round_trips(taichi):
 def test_refusing_an_absent_arch_leaves_the_running_runtime_alone():
     """A refused arch must not reset the CPU runtime already in use (it did before commit 9e5a88b)."""
     code = textwrap.dedent("""
-        from taichi_sail import runtime
+        from taichi_sail.engines import runtime
         from taichi_sail.errors import ArchUnavailableError
-        from taichi_sail.engine import EnsembleSetup
-        from taichi_sail.taichi_engine import TaichiEnsemble
+        from taichi_sail.engines.api import EnsembleSetup
+        from taichi_sail.engines.taichi_engine import TaichiEnsemble
         runtime.init("cpu", "f64")
         import taichi as ti
         if runtime._arch_available(ti, ti.cuda):

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-CLI = [sys.executable, "-m", "taichi_sail.cli"]
+CLI = [sys.executable, "-m", "taichi_sail"]
 
 
 @pytest.fixture(scope="module")

@@ -21,7 +21,7 @@ from estimation.sensors import (
 )
 from estimation.ukf import DynamicsUKF, MastheadUKF, RobustSqrt, nearest_pd
 from taichi_sail.errors import ParameterError
-from taichi_sail.params import BoatParams
+from taichi_sail.model.params import BoatParams
 
 BOAT = BoatParams()
 NOISE = SensorNoise()
@@ -166,9 +166,9 @@ def test_masthead_ukf_tracks_a_wind_swinging_through_180_on_a_boat_turning_throu
 
 def test_dynamics_ukf_heading_through_180_in_circles():
     from estimation.scenarios import Helmsman
-    from taichi_sail.engine import EnsembleSetup
-    from taichi_sail.numpy_engine import NumpyEnsemble
-    from taichi_sail.params import WindParams
+    from taichi_sail.engines.api import EnsembleSetup
+    from taichi_sail.engines.numpy_engine import NumpyEnsemble
+    from taichi_sail.model.params import WindParams
 
     ens = NumpyEnsemble(EnsembleSetup.build(1, wind=WindParams(8.0, 0.0, 0.0), seed=1))
     helm = Helmsman(1)

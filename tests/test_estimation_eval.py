@@ -9,7 +9,7 @@ import pytest
 
 from estimation.evaluate import EvalConfig, chi2_band, converge_time, evaluate
 from estimation.scenarios import SCENARIOS, running, simulate
-from taichi_sail.cli import main
+from taichi_sail.cli.main import main
 
 
 def test_scenarios_sail_as_planned(ti_cpu):

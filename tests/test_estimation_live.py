@@ -108,7 +108,7 @@ def test_reader_pairs_wind_halves_and_keeps_the_wind_message():
 
 def _start_live(link, *extra):
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    return subprocess.Popen([sys.executable, "-m", "taichi_sail.cli", "estimate-live", "--link", link, "--json",
+    return subprocess.Popen([sys.executable, "-m", "taichi_sail", "estimate-live", "--link", link, "--json",
                              "--print-every", "0.2", *extra], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env)
 

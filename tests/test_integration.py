@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from taichi_sail.engine import CAPSIZED, DEFAULT_DT, NONFINITE, RUNNING, EnsembleSetup
-from taichi_sail.numpy_engine import NumpyEnsemble
-from taichi_sail.params import BoatParams, WindParams
-from taichi_sail.physics import STATE_NAMES, BoatArrays, derivative
-from taichi_sail.wind import softplus, wind_velocity
+from taichi_sail.engines.api import CAPSIZED, DEFAULT_DT, NONFINITE, RUNNING, EnsembleSetup
+from taichi_sail.engines.numpy_engine import NumpyEnsemble
+from taichi_sail.model.params import BoatParams, WindParams
+from taichi_sail.model.physics import STATE_NAMES, BoatArrays, derivative
+from taichi_sail.model.wind import softplus, wind_velocity
 
 TRAJECTORY_COLUMNS = ("t",) + STATE_NAMES + ("rudder", "sail", "wind_x", "wind_y")
 
@@ -35,8 +35,8 @@ def run_rows(ens, n_rows, every):
 
 
 @pytest.fixture(scope="module")
-def reference_trajectory(spec_dir):
-    data = np.genfromtxt(spec_dir / "reference-trajectory.csv", delimiter=",", names=True)
+def reference_trajectory(data_dir):
+    data = np.genfromtxt(data_dir / "reference-trajectory.csv", delimiter=",", names=True)
     assert data.dtype.names == TRAJECTORY_COLUMNS
     return np.stack([data[c] for c in TRAJECTORY_COLUMNS], axis=1)
 
@@ -54,7 +54,7 @@ def test_reference_trajectory(engine, reference_trajectory, reference_randoms, r
     setup = EnsembleSetup.build(1, BoatParams(), WindParams(8.0, 1.0, 0.2), randoms=reference_randoms, dt=0.02)
     if engine == "taichi":
         request.getfixturevalue("ti_cpu")
-        from taichi_sail.taichi_engine import TaichiEnsemble
+        from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
         ens = TaichiEnsemble(setup)
     else:
@@ -68,7 +68,7 @@ def test_reference_trajectory(engine, reference_trajectory, reference_randoms, r
 @pytest.fixture(scope="module")
 def convergence(ti_cpu, reference_randoms):
     """The reference boat's 120 s position for dt = 0.02, 0.01, 0.005, 0.0025 (Taichi, f64)."""
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     positions = {}
     for dt in (0.02, 0.01, 0.005, 0.0025):
@@ -186,7 +186,7 @@ def test_heeled_boat_rolls_back_with_the_small_angle_period():
 def test_mirrored_scenario_gives_the_mirrored_trajectory(ti_cpu, reference_randoms):
     """With sigma_theta = 0 the wind blows along the fixed direction d0 = softplus(pi) (its speed still
     varies). Reflecting the start heading, rudder and sail in that line reflects the whole 60 s run."""
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     d0 = float(softplus(math.pi))
     setup = EnsembleSetup.build(2, wind=WindParams(9.0, 2.0, 0.0), randoms=reference_randoms)

@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from taichi_sail.engine import ActuatorLimits, EnsembleSetup
+from taichi_sail.engines.api import ActuatorLimits, EnsembleSetup
 from taichi_sail.errors import ParameterError
-from taichi_sail.params import DERIVED_ATTRIBUTES, BoatParams, WindParams, check_real, check_target
-from taichi_sail.wind import check_randoms
+from taichi_sail.model.params import DERIVED_ATTRIBUTES, BoatParams, WindParams, check_real, check_target
+from taichi_sail.model.wind import check_randoms
 
 # model-decisions.md, "Reference boat (test vector)", to the figures printed there
 REFERENCE_DERIVED = {

@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from taichi_sail.params import BoatParams
-from taichi_sail.physics import (
+from taichi_sail.model.params import BoatParams
+from taichi_sail.model.physics import (
     BOAT_COLUMNS,
     STATE_NAMES,
     BoatArrays,
@@ -28,8 +28,8 @@ D_NAMES = tuple("d_" + n for n in STATE_NAMES)
 
 
 @pytest.fixture(scope="module")
-def reference(spec_dir):
-    data = np.genfromtxt(spec_dir / "reference-derivatives.csv", delimiter=",", names=True)
+def reference(data_dir):
+    data = np.genfromtxt(data_dir / "reference-derivatives.csv", delimiter=",", names=True)
     assert data.size == 200
     boats = [BoatParams(**{f: float(row[f]) for f in BOAT_FIELDS}) for row in data]
     return {
@@ -61,7 +61,7 @@ def taichi_derivative(ti_cpu):
     """The Taichi kernels' own ti.func ``derivative``, evaluated row by row through a small test kernel."""
     import taichi as ti
 
-    from taichi_sail.taichi_engine import kernels
+    from taichi_sail.engines.taichi_engine import kernels
 
     deriv = kernels()["derivative"]
     nd2 = ti.types.ndarray(dtype=ti.f64, ndim=2)

@@ -8,14 +8,14 @@ import sys
 import numpy as np
 import pytest
 
-from taichi_sail.cli import main
+from taichi_sail.cli.main import main
 
 HEADER = "t,x,y,vx,vy,alpha,alpha_dot,beta,beta_dot,rudder,sail,wind_x,wind_y"
 
 
 def simulate(*args, timeout=120):
     """Run the real command in its own process (Taichi's banner goes to fd 1 unless kept off it)."""
-    return subprocess.run([sys.executable, "-m", "taichi_sail.cli", "simulate", *args],
+    return subprocess.run([sys.executable, "-m", "taichi_sail", "simulate", *args],
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -49,14 +49,14 @@ def test_every_k_steps_first_row_at_zero_last_at_the_end(capsys):
 
 
 @pytest.mark.parametrize("engine", ["taichi", "numpy"])
-def test_wind_randoms_reproduce_the_reference_trajectory(engine, spec_dir, tmp_path):
+def test_wind_randoms_reproduce_the_reference_trajectory(engine, data_dir, tmp_path):
     out = tmp_path / "traj.csv"
-    proc = simulate("--wind-randoms", str(spec_dir / "reference-randoms.npy"), "--engine", engine,
+    proc = simulate("--wind-randoms", str(data_dir / "reference-randoms.npy"), "--engine", engine,
                     "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout == ""  # --out: nothing on stdout
     got = parse(out.read_text())
-    ref = parse((spec_dir / "reference-trajectory.csv").read_text())
+    ref = parse((data_dir / "reference-trajectory.csv").read_text())
     assert got.shape == ref.shape == (121, 13)
     scale = np.maximum(np.abs(ref).max(axis=0), 1e-12)
     assert (np.abs(got - ref) / scale).max() <= 1e-11

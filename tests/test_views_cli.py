@@ -7,7 +7,7 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from taichi_sail.views_cli import main
+from taichi_sail.cli.views import main
 
 
 def png_size(path):
@@ -42,7 +42,7 @@ def test_views_no_png(tmp_path):
 ])
 def test_views_bad_input_exits_2_without_traceback_and_writes_nothing(tmp_path, args, needle):
     out = tmp_path / "none"
-    proc = subprocess.run([sys.executable, "-m", "taichi_sail.views_cli", *args, "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "taichi_sail.cli.views", *args, "--out", str(out)],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert needle in proc.stderr and "Traceback" not in proc.stderr
@@ -50,11 +50,11 @@ def test_views_bad_input_exits_2_without_traceback_and_writes_nothing(tmp_path, 
 
 
 def test_views_is_a_taichi_sail_subcommand():
-    from taichi_sail.cli import build_parser
+    from taichi_sail.cli.main import build_parser
 
     try:
         parser = build_parser()
     except ImportError as exc:  # another package's plug-in is broken; not this command's fault
         pytest.skip(f"taichi-sail's parser does not build: {exc}")
     args = parser.parse_args(["views", "--out", "x", "--length", "6"])
-    assert args.length == 6.0 and args.func.__module__ == "taichi_sail.views_cli"
+    assert args.length == 6.0 and args.func.__module__ == "taichi_sail.cli.views"

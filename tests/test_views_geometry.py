@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from taichi_sail import views
-from taichi_sail.params import BoatParams
+from taichi_sail.model.params import BoatParams
+from taichi_sail.render import views
 
 NS = {"s": "http://www.w3.org/2000/svg"}
 REF = BoatParams()

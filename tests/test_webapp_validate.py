@@ -5,9 +5,9 @@ import math
 
 import pytest
 
-from taichi_sail.engine import EnsembleSetup
-from taichi_sail.numpy_engine import NumpyEnsemble
-from taichi_sail.params import BoatParams, WindParams
+from taichi_sail.engines.api import EnsembleSetup
+from taichi_sail.engines.numpy_engine import NumpyEnsemble
+from taichi_sail.model.params import BoatParams, WindParams
 from webapp.sim import Pilot
 from webapp.validate import Invalid, config, parse_ensemble, parse_setup
 
@@ -128,7 +128,7 @@ def test_pilot_uses_a_cached_polar_and_never_computes_one():
 
 
 def test_ui_is_a_taichi_sail_subcommand_with_its_defaults():
-    from taichi_sail.cli import build_parser
+    from taichi_sail.cli.main import build_parser
 
     try:
         parser = build_parser()

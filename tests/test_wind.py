@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from taichi_sail.engine import EnsembleSetup
-from taichi_sail.params import WindParams
-from taichi_sail.wind import N_TERMS, draw_randoms, frequencies_and_phases, inner_sum, softplus, wind_velocity
+from taichi_sail.engines.api import EnsembleSetup
+from taichi_sail.model.params import WindParams
+from taichi_sail.model.wind import N_TERMS, draw_randoms, frequencies_and_phases, inner_sum, softplus, wind_velocity
 
 
 def seed_y(t, mu, sigma, r1, r2):
@@ -35,9 +35,9 @@ def test_explicit_randoms_reproduce_a_hand_computation(reference_randoms):
         np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
 
 
-def test_reference_trajectory_wind_at_t0(reference_randoms, spec_dir):
+def test_reference_trajectory_wind_at_t0(reference_randoms, data_dir):
     """The wind columns of the reference trajectory come out of the same formula."""
-    ref = np.genfromtxt(spec_dir / "reference-trajectory.csv", delimiter=",", names=True)
+    ref = np.genfromtxt(data_dir / "reference-trajectory.csv", delimiter=",", names=True)
     setup = EnsembleSetup.build(1, wind=WindParams(8.0, 1.0, 0.2), randoms=reference_randoms)
     got = np.array([direct_wind(setup, t)[0] for t in ref["t"]])
     np.testing.assert_allclose(got[:, 0], ref["wind_x"], rtol=1e-12, atol=1e-12)
@@ -142,7 +142,7 @@ def test_inner_sum_standard_deviation_is_sigma():
 def test_kernel_wind_recurrence_equals_direct_evaluation(ti_cpu):
     """The Taichi kernel advances the 32 sines by rotation (resync every 64 steps); over 1e5 steps
     (t up to 2000 s at dt 0.02) it equals direct evaluation within 1e-12 m/s in f64."""
-    from taichi_sail.taichi_engine import WIND_RESYNC, TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import WIND_RESYNC, TaichiEnsemble
 
     assert WIND_RESYNC == 64
     setup = EnsembleSetup.build(3, wind=[WindParams(), WindParams(12.0, 3.0, math.pi / 4), WindParams(4.0, 0.5, 0.0)],

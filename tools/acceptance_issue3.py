@@ -20,11 +20,11 @@ from dataclasses import fields
 
 import numpy as np
 
-from taichi_sail import runtime
-from taichi_sail.autopilot import AutopilotSettings
-from taichi_sail.engine import EnsembleSetup
-from taichi_sail.params import BoatParams, WindParams
-from taichi_sail.polar import autopilot_angles, compute_polar
+from taichi_sail.analysis.polar import autopilot_angles, compute_polar
+from taichi_sail.control.settings import AutopilotSettings
+from taichi_sail.engines import runtime
+from taichi_sail.engines.api import EnsembleSetup
+from taichi_sail.model.params import BoatParams, WindParams
 
 
 def long_run_wind_direction(ensemble, duration: float) -> float:
@@ -86,7 +86,7 @@ def main():
     except (TypeError, ValueError) as err:
         ap.error(f"--wind: {args.wind!r}: {err}; expected MEAN,STD,DIR_STD within the seed's ranges")
     runtime.init("cpu", "f64")
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     angles = autopilot_angles([BoatParams()], TaichiEnsemble)[0]
     polar = compute_polar([BoatParams()], TaichiEnsemble, wind_speeds=(wind.mean,))

@@ -19,11 +19,11 @@ import math
 
 import numpy as np
 
-from taichi_sail import runtime
-from taichi_sail.engine import ARRIVED, EnsembleSetup
-from taichi_sail.params import BoatParams, WindParams
-from taichi_sail.polar import autopilot_angles
-from taichi_sail.wind import draw_randoms
+from taichi_sail.analysis.polar import autopilot_angles
+from taichi_sail.engines import runtime
+from taichi_sail.engines.api import ARRIVED, EnsembleSetup
+from taichi_sail.model.params import BoatParams, WindParams
+from taichi_sail.model.wind import draw_randoms
 
 
 def mirrored(randoms: np.ndarray) -> np.ndarray:
@@ -42,7 +42,7 @@ def main():
     ap.add_argument("--duration", type=float, default=1800.0)
     args = ap.parse_args()
     runtime.init("cpu", "f64")
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     nb = args.boats
     angles = autopilot_angles([BoatParams()], TaichiEnsemble)[0]

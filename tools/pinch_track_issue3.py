@@ -15,11 +15,11 @@ import math
 import numpy as np
 from acceptance_issue3 import wind_speeds_from_arg  # tools/ is on the path when a tool runs
 
-from taichi_sail import runtime
-from taichi_sail.autopilot import AutopilotSettings
-from taichi_sail.engine import EnsembleSetup
-from taichi_sail.params import BoatParams, WindParams
-from taichi_sail.polar import autopilot_angles
+from taichi_sail.analysis.polar import autopilot_angles
+from taichi_sail.control.settings import AutopilotSettings
+from taichi_sail.engines import runtime
+from taichi_sail.engines.api import EnsembleSetup
+from taichi_sail.model.params import BoatParams, WindParams
 
 
 def main():
@@ -37,7 +37,7 @@ def main():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     angles = autopilot_angles([BoatParams()], TaichiEnsemble)[0]
     fig, ax = plt.subplots(figsize=(7, 5.5))

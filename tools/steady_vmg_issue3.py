@@ -16,10 +16,10 @@ import math
 import numpy as np
 from acceptance_issue3 import settings_from_args, wind_speeds_from_arg  # tools/ is on the path
 
-from taichi_sail import runtime
-from taichi_sail.engine import ARRIVED, EnsembleSetup
-from taichi_sail.params import BoatParams, WindParams
-from taichi_sail.polar import autopilot_angles
+from taichi_sail.analysis.polar import autopilot_angles
+from taichi_sail.engines import runtime
+from taichi_sail.engines.api import ARRIVED, EnsembleSetup
+from taichi_sail.model.params import BoatParams, WindParams
 
 
 def main():
@@ -32,7 +32,7 @@ def main():
     settings = settings_from_args(ap, args.setting)
     speeds = wind_speeds_from_arg(ap, args.speeds)
     runtime.init("cpu", "f64")
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     angles = autopilot_angles([BoatParams()], TaichiEnsemble)[0]
     dist = args.distance

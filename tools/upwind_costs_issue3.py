@@ -14,10 +14,10 @@ import math
 
 from acceptance_issue3 import settings_from_args, wind_speeds_from_arg  # tools/ is on the path when a tool runs
 
-from taichi_sail import runtime
-from taichi_sail.engine import EnsembleSetup
-from taichi_sail.params import BoatParams, WindParams
-from taichi_sail.polar import autopilot_angles
+from taichi_sail.analysis.polar import autopilot_angles
+from taichi_sail.engines import runtime
+from taichi_sail.engines.api import EnsembleSetup
+from taichi_sail.model.params import BoatParams, WindParams
 
 START, MEASURE, DISTANCE = 100.0, 1500.0, 1000.0
 
@@ -30,7 +30,7 @@ def main():
     speeds = wind_speeds_from_arg(ap, args.speeds)
     base = settings_from_args(ap, args.setting, fixed=("beat_corridor",))
     runtime.init("cpu", "f64")
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     angles = autopilot_angles([BoatParams()], TaichiEnsemble)[0]
     print("wind m/s  start m  legs VMG m/s  with tacks VMG m/s (tacks)  m per tack  max heel deg")

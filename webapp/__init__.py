@@ -2,5 +2,5 @@
 (side and front views), sail it live on a top view, and run a small ensemble.
 
 ``server.create_app`` builds the Starlette app; ``sim`` keeps every Taichi call on one thread;
-``validate`` checks what the page sends. The drawings come from ``taichi_sail.views``.
+``validate`` checks what the page sends. The drawings come from ``taichi_sail.render.views``.
 """

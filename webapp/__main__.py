@@ -3,7 +3,7 @@
 import argparse
 import sys
 
-from taichi_sail.cli_common import run_command
+from taichi_sail.cli.common import run_command
 
 from .cli import register
 

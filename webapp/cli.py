@@ -5,7 +5,7 @@ from __future__ import annotations
 import socket
 import sys
 
-from taichi_sail.cli_common import UsageError, integer
+from taichi_sail.cli.common import UsageError, integer
 
 
 def register(sub) -> None:

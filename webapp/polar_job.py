@@ -1,6 +1,6 @@
 """Computing a design's polar for the autopilot in a separate process.
 
-A polar is a grid of heading-hold runs (``taichi_sail.polar.autopilot_angles``); on two cores
+A polar is a grid of heading-hold runs (``taichi_sail.analysis.polar.autopilot_angles``); on two cores
 it takes tens of seconds. Run on the server's one simulation thread it would stall every tab,
 so the app runs it in a child process with its own Taichi runtime, which writes the polar to
 the shared disk cache (``$TAICHI_SAIL_CACHE`` or ``~/.cache/taichi-sail/polar``); the tab's
@@ -16,7 +16,7 @@ import json
 import sys
 import time
 
-from taichi_sail.params import BoatParams
+from taichi_sail.model.params import BoatParams
 
 POLAR_TIMEOUT_S = 600.0
 _jobs: dict[tuple, asyncio.Task] = {}
@@ -51,9 +51,9 @@ async def _run(design: BoatParams, timeout: float) -> float:
 
 
 def main(argv=None) -> int:
-    from taichi_sail import runtime
-    from taichi_sail.polar import autopilot_angles
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.analysis.polar import autopilot_angles
+    from taichi_sail.engines import runtime
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     args = sys.argv[1:] if argv is None else argv
     design = BoatParams(**json.loads(args[0]))

@@ -38,7 +38,7 @@ from starlette.routing import Mount, Route, WebSocketRoute
 from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
-from taichi_sail import views
+from taichi_sail.render import views
 
 from . import polar_job
 from .sim import BoatSim, SimThread, run_ensemble

@@ -19,7 +19,7 @@ import threading
 
 import numpy as np
 
-from taichi_sail.engine import ARRIVED, RUNNING, STATUS_NAMES, EnsembleSetup
+from taichi_sail.engines.api import ARRIVED, RUNNING, STATUS_NAMES, EnsembleSetup
 
 from .validate import Setup
 
@@ -56,8 +56,8 @@ class SimThread:
             raise RuntimeError("Taichi called off the simulation thread")
 
     def _init(self) -> dict:
-        from taichi_sail import runtime
-        from taichi_sail.taichi_engine import TaichiEnsemble
+        from taichi_sail.engines import runtime
+        from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
         self.ident = threading.get_ident()
         settings = runtime.init(self.arch, self.precision)
@@ -123,7 +123,7 @@ class Pilot:
         if not self.available or not callable(getattr(self.ens, "set_polar_angles", None)):
             return ""
         try:
-            from taichi_sail.polar import autopilot_angles
+            from taichi_sail.analysis.polar import autopilot_angles
         except ImportError:
             return "autopilot angles: defaults (no polar module)"
 
@@ -169,7 +169,7 @@ class BoatSim:
     @_on_sim_thread
     def configure(self, setup: Setup) -> dict:
         """A fresh boat at the seed's start with this set-up (the old one is dropped)."""
-        from taichi_sail.taichi_engine import TaichiEnsemble
+        from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
         ens = TaichiEnsemble(EnsembleSetup.build(1, setup.boat, setup.wind, seed=setup.seed))
         self.ens, self.setup = ens, setup
@@ -293,7 +293,7 @@ def run_ensemble(sim: SimThread, setup: Setup, n_boats: int, duration: float, mo
     (fixed controls) and the first sample inside the arrival circle counts as its arrival.
     Must be driven on the sim thread.
     """
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     sim.check()
     ens = TaichiEnsemble(EnsembleSetup.build(n_boats, setup.boat, setup.wind, seed=setup.seed))

@@ -2,7 +2,7 @@
 
 A request is applied only when every field is good ("nothing half-applied"); otherwise the
 server answers 422 with ``{"errors": {field: message}}`` and the page shows each message
-beside its field. Messages are the ``ParameterError`` texts of ``taichi_sail.params``.
+beside its field. Messages are the ``ParameterError`` texts of ``taichi_sail.model.params``.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from numbers import Real
 
 from taichi_sail.errors import ParameterError
-from taichi_sail.params import BoatParams, WindParams, check_real, check_target
+from taichi_sail.model.params import BoatParams, WindParams, check_real, check_target
 
 WIND_FIELDS = {"wind_mean": "mean", "wind_std": "std", "wind_dir_std": "dir_std"}
 DEFAULT_TARGET = (0.0, -150.0)

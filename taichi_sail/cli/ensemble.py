@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .cli_common import (
+from taichi_sail import __version__
+from taichi_sail.cli.common import (
+    BOAT_OPTIONS,
     UsageError,
     add_boat_options,
     add_engine_options,
@@ -30,9 +31,9 @@ from .cli_common import (
     target_from_args,
     wind_from_args,
 )
-from .engine import DEFAULT_DT
-from .errors import ParameterError
-from .params import check_real
+from taichi_sail.engines.api import DEFAULT_DT
+from taichi_sail.errors import ParameterError
+from taichi_sail.model.params import BoatParams, check_real
 
 DEFAULT_TARGET = (-300.0, -200.0)
 DEFAULT_BOATS = 1000
@@ -73,6 +74,33 @@ def register(sub) -> None:
     add_engine_options(q)
     q.add_argument("--out", default="runs/polar", help="output directory (default runs/polar)")
     q.set_defaults(func=run_polar_command)
+
+
+def parse_sweep(text: str) -> tuple[str, np.ndarray]:
+    """'length=5:12:8' -> ('length', 8 values from 5 to 12); 'name=a,b,c' lists values."""
+    accepted = "NAME=START:STOP:COUNT or NAME=V1,V2,... with NAME one of " + ", ".join(BOAT_OPTIONS)
+    if "=" not in text:
+        raise ParameterError("--sweep", text, accepted)
+    name, spec = text.split("=", 1)
+    name = name.strip().replace("-", "_")
+    if name not in BOAT_OPTIONS:
+        raise ParameterError("--sweep", text, accepted)
+    low, high = BoatParams.ranges()[name]
+    try:
+        if ":" in spec:
+            a, b, c = spec.split(":")
+            count = int(c)
+            if count < 1 or count > 1000:
+                raise ValueError
+            values = np.linspace(float(a), float(b), count)
+        else:
+            values = np.array([float(v) for v in spec.split(",")])
+    except ValueError:
+        raise ParameterError("--sweep", text, accepted) from None
+    bad = values[~np.isfinite(values) | (values < low) | (values > high)]
+    if bad.size:
+        raise ParameterError(f"--sweep {name}", float(bad[0]), f"values in [{low:g}, {high:g}] (the seed's range)")
+    return name, values
 
 
 class Staging:
@@ -155,7 +183,8 @@ def versions() -> dict:
 
 
 def run_ensemble_command(args) -> int:
-    from .ensemble import BOATS_CSV_HEADER, build_setup, parse_sweep, run_ensemble, sweep_designs
+    from taichi_sail.analysis.ensemble import BOATS_CSV_HEADER, build_setup, run_ensemble
+    from taichi_sail.analysis.sweep import sweep_designs
 
     boat = boat_from_args(args)
     wind = wind_from_args(args)
@@ -197,7 +226,7 @@ def run_ensemble_command(args) -> int:
                 wr.writerows(result.boat_rows())
             if result.tracks:
                 np.savez_compressed(staging.path("tracks.npz"), **result.tracks)
-            from .plots import arrival_hist_png, tracks_png
+            from taichi_sail.render.plots import arrival_hist_png, tracks_png
 
             tracks_png(staging.path("tracks.png"), result.tracks, target, wind_from, radius,
                        f"{args.boats} boats, wind {wind.mean:g}/{wind.std:g}/{wind.dir_std:g}")
@@ -209,7 +238,7 @@ def run_ensemble_command(args) -> int:
 
 
 def _mean_wind_from(setup) -> float:
-    from .wind import wind_velocity
+    from taichi_sail.model.wind import wind_velocity
 
     t = np.linspace(0.0, 600.0, 61)
     w = np.array([wind_velocity(tt, setup.omega[:1], setup.phase[:1], setup.wind[:1, 0], setup.wind[:1, 1],
@@ -245,7 +274,7 @@ def _table(summary: dict, out: str) -> str:
 
 
 def _write_sweep(staging, result, designs, sweeps, realizations, inputs, wall) -> None:
-    from .plots import sweep_png
+    from taichi_sail.render.plots import sweep_png
 
     names = [n for n, _ in sweeps]
     values = np.array([[getattr(d, n) for n in names] for d in designs])
@@ -272,8 +301,8 @@ def _write_sweep(staging, result, designs, sweeps, realizations, inputs, wall) -
 
 
 def run_polar_command(args) -> int:
-    from .plots import polar_png
-    from .polar import compute_polar
+    from taichi_sail.analysis.polar import compute_polar
+    from taichi_sail.render.plots import polar_png
 
     boat = boat_from_args(args)
     try:

@@ -7,10 +7,10 @@ import argparse
 import sys
 from importlib import metadata
 
-from . import __version__
-from .cli_common import run_command
+from taichi_sail import __version__
+from taichi_sail.cli.common import run_command
 
-BUILTIN = ("taichi_sail.simulate", "taichi_sail.bench", "taichi_sail.ensemble_cli", "taichi_sail.views_cli")
+BUILTIN = ("taichi_sail.cli.simulate", "taichi_sail.cli.bench", "taichi_sail.cli.ensemble", "taichi_sail.cli.views")
 
 
 def build_parser() -> argparse.ArgumentParser:

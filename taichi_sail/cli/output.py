@@ -7,7 +7,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from .cli_common import UsageError
+from taichi_sail.cli.common import UsageError
 
 
 @contextlib.contextmanager

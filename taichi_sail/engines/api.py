@@ -22,7 +22,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .autopilot import (
+from taichi_sail.control.settings import (
     AUTOPILOT_FLOATS,
     AUTOPILOT_INTS,
     DEFAULT_ANGLES,
@@ -33,11 +33,11 @@ from .autopilot import (
     AutopilotSettings,
     PolarAngles,
 )
-from .constants import START_RUDDER, START_SAIL, START_YAW
-from .errors import ParameterError
-from .params import BoatParams, WindParams, check_real
-from .physics import BOAT_COLUMNS, STATE_NAMES, boat_table
-from .wind import check_randoms, draw_randoms, frequencies_and_phases
+from taichi_sail.errors import ParameterError
+from taichi_sail.model.constants import START_RUDDER, START_SAIL, START_YAW
+from taichi_sail.model.params import BoatParams, WindParams, check_real
+from taichi_sail.model.physics import BOAT_COLUMNS, STATE_NAMES, boat_table
+from taichi_sail.model.wind import check_randoms, draw_randoms, frequencies_and_phases
 
 DEFAULT_DT = 0.02
 """Default RK4 step, s. tests/test_integration.py shows halving it moves the reference
@@ -239,7 +239,7 @@ class Ensemble:
 
         Scalars or (N,) arrays. A boat that had ARRIVED and gets a new target runs again.
         """
-        from .params import check_target
+        from taichi_sail.model.params import check_target
 
         enabled = self._per_boat(enabled, bool)
         tx, ty = self._per_boat(target_x), self._per_boat(target_y)
@@ -297,7 +297,7 @@ class Ensemble:
 
     def wind_at(self, t: float | None = None) -> np.ndarray:
         """True wind velocity of every boat at time t (default now), (N, 2) m/s, world frame."""
-        from .wind import wind_velocity
+        from taichi_sail.model.wind import wind_velocity
 
         s = self.setup
         t = self.t if t is None else t

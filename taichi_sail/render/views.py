@@ -42,8 +42,8 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Iterable, Mapping, Sequence
 
-from .constants import KEEL_WIDTH_FRACTION, RHO_LEAD, START_RUDDER, START_SAIL, START_YAW
-from .params import BoatParams
+from taichi_sail.model.constants import KEEL_WIDTH_FRACTION, RHO_LEAD, START_RUDDER, START_SAIL, START_YAW
+from taichi_sail.model.params import BoatParams
 
 RUDDER_DRAWN_LENGTH = 1.0
 """Length of the rudder line in the top view, l_r, m (seed section 4.3)."""

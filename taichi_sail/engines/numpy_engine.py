@@ -10,8 +10,9 @@ import math
 
 import numpy as np
 
-from .autopilot import MODE_TARGET, AutopilotSettings, numpy_autopilot
-from .engine import (
+from taichi_sail.control.numpy_autopilot import numpy_autopilot
+from taichi_sail.control.settings import MODE_TARGET, AutopilotSettings
+from taichi_sail.engines.api import (
     ARRIVED,
     CAPSIZED,
     FLOAT_QUANTITIES,
@@ -22,8 +23,8 @@ from .engine import (
     EnsembleSetup,
     start_state,
 )
-from .physics import STATE_NAMES, BoatArrays, derivative
-from .wind import wind_velocity
+from taichi_sail.model.physics import STATE_NAMES, BoatArrays, derivative
+from taichi_sail.model.wind import wind_velocity
 
 
 class NumpyEnsemble(Ensemble):

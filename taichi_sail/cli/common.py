@@ -9,8 +9,8 @@ import argparse
 import math
 import sys
 
-from .errors import ArchUnavailableError, ParameterError
-from .params import BoatParams, WindParams, check_target
+from taichi_sail.errors import ArchUnavailableError, ParameterError
+from taichi_sail.model.params import BoatParams, WindParams, check_target
 
 BOAT_OPTIONS = {
     "length": "--length",
@@ -105,11 +105,11 @@ def engine_factory(args):
     if args.engine == "numpy":
         if getattr(args, "precision", "f64") != "f64":
             raise UsageError("--precision f32 applies to the Taichi engine only; the NumPy engine is f64")
-        from .numpy_engine import NumpyEnsemble
+        from taichi_sail.engines.numpy_engine import NumpyEnsemble
 
         return lambda setup, settings=None: NumpyEnsemble(setup, settings)
-    from . import runtime
-    from .taichi_engine import TaichiEnsemble
+    from taichi_sail.engines import runtime
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     runtime.init(args.arch, args.precision, fallback_to_cpu=getattr(args, "fallback_to_cpu", False))
     return lambda setup, settings=None: TaichiEnsemble(setup, settings)

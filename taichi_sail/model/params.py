@@ -12,8 +12,8 @@ import math
 from dataclasses import dataclass, field, fields
 from numbers import Real
 
-from .constants import GRAVITY, MAX_TARGET_DISTANCE, RHO_BOAT, RHO_WATER
-from .errors import ParameterError
+from taichi_sail.errors import ParameterError
+from taichi_sail.model.constants import GRAVITY, MAX_TARGET_DISTANCE, RHO_BOAT, RHO_WATER
 
 
 def check_real(name: str, value, low: float, high: float) -> float:

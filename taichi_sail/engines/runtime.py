@@ -11,7 +11,7 @@ import contextlib
 import os
 import sys
 
-from .errors import ArchUnavailableError, ParameterError
+from taichi_sail.errors import ArchUnavailableError, ParameterError
 
 ARCHS = ("cpu", "cuda", "vulkan")
 PRECISIONS = ("f64", "f32")

@@ -12,9 +12,9 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .autopilot import AutopilotSettings
-from .engine import ARRIVED, DEFAULT_DT, RUNNING, STATUS_NAMES, EnsembleSetup
-from .params import BoatParams, WindParams, check_real, check_target
+from taichi_sail.control.settings import AutopilotSettings
+from taichi_sail.engines.api import ARRIVED, DEFAULT_DT, RUNNING, STATUS_NAMES, EnsembleSetup
+from taichi_sail.model.params import BoatParams, WindParams, check_real, check_target
 
 QUANTILES = {"min": 0.0, "p5": 0.05, "p25": 0.25, "p50": 0.5, "p75": 0.75, "p95": 0.95, "max": 1.0}
 
@@ -81,7 +81,7 @@ def run_ensemble(setup: EnsembleSetup, target: tuple[float, float], make_engine:
     the cache).
     ``progress(t, arrived_fraction, boat_steps_per_s)`` is called about twice a second.
     """
-    from .polar import autopilot_angles
+    from taichi_sail.analysis.polar import autopilot_angles
 
     tx, ty = check_target(*target)
     duration = check_real("duration", duration, 0.0, 1e6)
@@ -138,49 +138,11 @@ def run_ensemble(setup: EnsembleSetup, target: tuple[float, float], make_engine:
         simulated_time=ens.t, wall_seconds=wall, boat_steps=boat_steps)
 
 
-def sweep_designs(base: BoatParams, sweeps: Sequence[tuple[str, np.ndarray]]) -> list[BoatParams]:
-    """The grid of designs: every combination of the swept parameters' values (validated)."""
-    grids = np.meshgrid(*[values for _, values in sweeps], indexing="ij")
-    names = [name for name, _ in sweeps]
-    points = np.stack([g.ravel() for g in grids], axis=1)
-    return [base.replace(**{nm: float(v) for nm, v in zip(names, row)}) for row in points]
-
-
-def parse_sweep(text: str) -> tuple[str, np.ndarray]:
-    """'length=5:12:8' -> ('length', 8 values from 5 to 12); 'name=a,b,c' lists values."""
-    from .cli_common import BOAT_OPTIONS
-    from .errors import ParameterError
-
-    accepted = "NAME=START:STOP:COUNT or NAME=V1,V2,... with NAME one of " + ", ".join(BOAT_OPTIONS)
-    if "=" not in text:
-        raise ParameterError("--sweep", text, accepted)
-    name, spec = text.split("=", 1)
-    name = name.strip().replace("-", "_")
-    if name not in BOAT_OPTIONS:
-        raise ParameterError("--sweep", text, accepted)
-    low, high = BoatParams.ranges()[name]
-    try:
-        if ":" in spec:
-            a, b, c = spec.split(":")
-            count = int(c)
-            if count < 1 or count > 1000:
-                raise ValueError
-            values = np.linspace(float(a), float(b), count)
-        else:
-            values = np.array([float(v) for v in spec.split(",")])
-    except ValueError:
-        raise ParameterError("--sweep", text, accepted) from None
-    bad = values[~np.isfinite(values) | (values < low) | (values > high)]
-    if bad.size:
-        raise ParameterError(f"--sweep {name}", float(bad[0]), f"values in [{low:g}, {high:g}] (the seed's range)")
-    return name, values
-
-
 def build_setup(n_boats: int, design: BoatParams | Sequence[BoatParams], wind: WindParams, seed: int,
                 dt: float = DEFAULT_DT, realizations: int | None = None) -> EnsembleSetup:
     """Boats with their winds. For several designs, ``realizations`` winds per design: realization j
     of every design uses wind j (common random numbers), so designs are compared in the same winds."""
-    from .wind import draw_randoms
+    from taichi_sail.model.wind import draw_randoms
 
     if isinstance(design, BoatParams):
         return EnsembleSetup.build(n_boats, design, wind, seed=seed, dt=dt)
@@ -190,4 +152,4 @@ def build_setup(n_boats: int, design: BoatParams | Sequence[BoatParams], wind: W
     return EnsembleSetup.build(len(boats), boats, wind, randoms=np.tile(r, (len(designs), 1, 1, 1)), dt=dt)
 
 
-__all__ = ["EnsembleResult", "run_ensemble", "sweep_designs", "parse_sweep", "build_setup", "BOATS_CSV_HEADER"]
+__all__ = ["EnsembleResult", "run_ensemble", "build_setup", "BOATS_CSV_HEADER"]

@@ -20,8 +20,7 @@ import math
 
 import numpy as np
 
-from . import runtime
-from .autopilot import (
+from taichi_sail.control.settings import (
     AUTOPILOT_FLOATS,
     AUTOPILOT_INTS,
     COURSE_COLUMN,
@@ -37,8 +36,9 @@ from .autopilot import (
     WEAR_DONE,
     AutopilotSettings,
 )
-from .engine import FLOAT_QUANTITIES, INT_QUANTITIES, Ensemble, EnsembleSetup, start_state
-from .physics import BOAT_COLUMNS, STATE_NAMES
+from taichi_sail.engines import runtime
+from taichi_sail.engines.api import FLOAT_QUANTITIES, INT_QUANTITIES, Ensemble, EnsembleSetup, start_state
+from taichi_sail.model.physics import BOAT_COLUMNS, STATE_NAMES
 
 WIND_RESYNC = 64
 """Steps between direct evaluations of the wind sines (bounds rounding drift)."""
@@ -51,7 +51,7 @@ def _build_kernels():
     """Compile-once kernel set for the current Taichi runtime (keyed by its generation)."""
     import taichi as ti
 
-    from .constants import GRAVITY, RHO_AIR, RHO_WATER
+    from taichi_sail.model.constants import GRAVITY, RHO_AIR, RHO_WATER
 
     vec2 = ti.math.vec2
     vec16 = ti.types.vector(16, float)
@@ -494,7 +494,7 @@ def _build_kernels():
 def kernels() -> dict:
     """The kernel set of the current runtime, built on first use."""
     if runtime.current() is None:
-        raise RuntimeError("Taichi is not initialised: call taichi_sail.runtime.init(arch, precision) first")
+        raise RuntimeError("Taichi is not initialised: call taichi_sail.engines.runtime.init(arch, precision) first")
     key = runtime.generation
     if key not in _kernels:
         _kernels.clear()

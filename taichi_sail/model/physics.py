@@ -17,8 +17,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .constants import GRAVITY, RHO_AIR, RHO_WATER
-from .params import BoatParams
+from taichi_sail.model.constants import GRAVITY, RHO_AIR, RHO_WATER
+from taichi_sail.model.params import BoatParams
 
 STATE_NAMES = ("x", "y", "vx", "vy", "alpha", "alpha_dot", "beta", "beta_dot")
 """State order used by every API: position m, world velocity m/s, yaw rad, yaw rate rad/s,

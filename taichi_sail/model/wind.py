@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from .errors import ParameterError
+from taichi_sail.errors import ParameterError
 
 N_TERMS = 16
 """Sinusoids per component (seed: k = 1..16)."""

@@ -8,7 +8,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from .cli_common import (
+from taichi_sail.cli.common import (
     UsageError,
     add_boat_options,
     add_wind_options,
@@ -19,8 +19,8 @@ from .cli_common import (
     target_from_args,
     wind_from_args,
 )
-from .io_util import atomic_text, prepare_out_dir
-from .params import check_real
+from taichi_sail.cli.output import atomic_text, prepare_out_dir
+from taichi_sail.model.params import check_real
 
 DEFAULT_TARGET = (0.0, -100.0)
 """Target drawn in top.svg when --target is not given, m: 100 m straight ahead of the start
@@ -47,7 +47,7 @@ def register(sub) -> None:
 
 def render_all(boat, wind_xy, target, roll: float = 0.0) -> dict[str, str]:
     """The three drawings as SVG text, by file stem."""
-    from . import views
+    from taichi_sail.render import views
 
     state = views.start_top_state()
     state["beta"] = roll
@@ -60,7 +60,7 @@ def render_all(boat, wind_xy, target, roll: float = 0.0) -> dict[str, str]:
 
 
 def _atomic_png(svg: str, path: Path, scale: float) -> None:
-    from .views import svg_to_png
+    from taichi_sail.render.views import svg_to_png
 
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
     os.close(fd)
@@ -83,7 +83,7 @@ def _umask_mode() -> int:
 def run(args) -> int:
     import numpy as np
 
-    from .wind import draw_randoms, frequencies_and_phases, wind_velocity
+    from taichi_sail.model.wind import draw_randoms, frequencies_and_phases, wind_velocity
 
     boat = boat_from_args(args)
     wind = wind_from_args(args)
@@ -113,10 +113,10 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    """``python -m taichi_sail.views_cli [options]``: the same command without the other subcommands."""
+    """``python -m taichi_sail.cli.views [options]``: the same command without the other subcommands."""
     import argparse
 
-    from .cli_common import run_command
+    from taichi_sail.cli.common import run_command
 
     parser = argparse.ArgumentParser(prog="taichi-sail")
     register(parser.add_subparsers(dest="command", required=True))

@@ -1,6 +1,6 @@
-"""``taichi-sail bench``: boat-steps per second of the Taichi engine against the NumPy engine.
+"""Throughput benchmark: boat-steps per second of the Taichi engine against the NumPy engine.
 
-Every measurement runs in a worker process of its own (``python -m taichi_sail.bench --worker
+Every measurement runs in a worker process of its own (``python -m taichi_sail.analysis.bench --worker
 SPEC``): Taichi's precision is fixed when its runtime starts, so f64 and f32 each need a fresh
 process, and the host-memory measurement needs a process with nothing else in it.
 
@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import statistics
@@ -31,122 +30,14 @@ import sys
 import tempfile
 import time
 
-from .cli_common import UsageError, integer, number
+from taichi_sail.errors import ArchUnavailableError
 
 DEFAULT_SIZES = (1_000, 10_000, 100_000)
 MEMORY_BOATS = 1_000_000
 TAICHI_MIN_STEPS = 128
 """Fewest steps per timed Taichi launch (two wind resync periods)."""
 MEMORY_LIMIT_BYTES = 2 * 1024**3
-"""Issue 2: one million f64 boats fit in under 2 GB of host memory."""
-
-
-# --- command line ----------------------------------------------------------------------
-
-def register(sub) -> None:
-    p = sub.add_parser("bench", help="boat-steps/s of the Taichi engine against the NumPy engine",
-                       description="Measure boat-steps per second of the Taichi and NumPy engines at several "
-                                   "ensemble sizes, in f64 and f32; print a table and write bench.json.")
-    p.add_argument("--arch", choices=("cpu", "cuda", "vulkan"), default="cpu", help="Taichi backend (default cpu)")
-    p.add_argument("--fallback-to-cpu", action="store_true", help="use the CPU when --arch is absent")
-    p.add_argument("--sizes", type=sizes_type, default=DEFAULT_SIZES,
-                   help="comma-separated ensemble sizes (default 1000,10000,100000)")
-    p.add_argument("--precisions", type=precisions_type, default=("f64", "f32"),
-                   help="comma-separated Taichi precisions (default f64,f32)")
-    p.add_argument("--repeats", type=integer, default=5, help="timed repeats per measurement; median (default 5)")
-    p.add_argument("--seconds", type=number, default=0.5, help="target wall time of one repeat, s (default 0.5)")
-    p.add_argument("--numpy-max", type=integer, default=None,
-                   help="skip the NumPy engine above this ensemble size (default: measure every size)")
-    p.add_argument("--memory-boats", type=integer, default=MEMORY_BOATS,
-                   help="boats for the host-memory measurement, 0 to skip (default 1000000)")
-    p.add_argument("--warm-cache", action="store_true",
-                   help="let Taichi use its normal offline cache (compile time is then a cache load)")
-    p.add_argument("--quick", action="store_true",
-                   help="smoke test: sizes 100,1000, 2 repeats of ~0.05 s, 20,000 boats for memory")
-    p.add_argument("--out", metavar="DIR", default=None, help="write DIR/bench.json (default: print only)")
-    p.set_defaults(func=run)
-
-
-def sizes_type(text: str) -> tuple[int, ...]:
-    try:
-        sizes = tuple(int(s) for s in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of integers") from None
-    if not sizes or any(n < 1 or n > 10**8 for n in sizes):
-        raise argparse.ArgumentTypeError(f"{text!r}: each size must be an integer in [1, 100000000]")
-    return sizes
-
-
-def precisions_type(text: str) -> tuple[str, ...]:
-    precisions = tuple(p.strip() for p in text.split(","))
-    if not precisions or any(p not in ("f64", "f32") for p in precisions):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a comma-separated list of f64, f32")
-    return precisions
-
-
-def run(args) -> int:
-    if args.quick:
-        args.sizes, args.repeats, args.seconds = (100, 1000), 2, 0.05
-        args.memory_boats = min(args.memory_boats, 20_000)
-    if not 1 <= args.repeats <= 1000:
-        raise UsageError(f"--repeats: {args.repeats} is not accepted; expected an integer in [1, 1000]")
-    if not (math.isfinite(args.seconds) and 0.001 <= args.seconds <= 60):
-        raise UsageError(f"--seconds: {args.seconds} is not accepted; expected a number in [0.001, 60]")
-    if not 0 <= args.memory_boats <= 10**8:
-        raise UsageError(f"--memory-boats: {args.memory_boats} is not accepted; expected an integer in [0, 1e8]")
-    out_dir = None
-    if args.out is not None:
-        from .io_util import prepare_out_dir
-
-        out_dir = prepare_out_dir(args.out)
-
-    common = {"sizes": list(args.sizes), "repeats": args.repeats, "seconds": args.seconds,
-              "warm_cache": args.warm_cache}
-    rows, compile_rows, errors = [], [], []
-
-    def attempt(spec):
-        # a worker that crashes is reported beside the rows that did get measured
-        try:
-            return run_worker(spec)
-        except WorkerFailed as exc:
-            errors.append(str(exc))
-            return None
-
-    for precision in args.precisions:
-        res = attempt({"kind": "taichi", "arch": args.arch, "precision": precision,
-                       "fallback_to_cpu": args.fallback_to_cpu, **common})
-        if res:
-            rows += res["rows"]
-            compile_rows.append(res["compile"])
-    numpy_sizes = [n for n in args.sizes if args.numpy_max is None or n <= args.numpy_max]
-    if numpy_sizes:
-        res = attempt({"kind": "numpy", **common, "sizes": numpy_sizes})
-        if res:
-            rows += res["rows"]
-    memory = None
-    if args.memory_boats:
-        memory = attempt({"kind": "memory", "arch": args.arch, "fallback_to_cpu": args.fallback_to_cpu,
-                          "n_boats": args.memory_boats, "warm_cache": args.warm_cache})
-    result = {
-        "machine": machine_info(),
-        "settings": {"arch": args.arch, "sizes": list(args.sizes), "precisions": list(args.precisions),
-                     "repeats": args.repeats, "seconds_per_repeat": args.seconds, "warm_cache": args.warm_cache},
-        "rows": rows,
-        "compile": compile_rows,
-        "memory": memory,
-        "errors": errors,
-    }
-    print(format_table(result))
-    if out_dir is not None:
-        from .io_util import atomic_text
-
-        with atomic_text(out_dir / "bench.json") as fh:
-            json.dump(result, fh, indent=2)
-            fh.write("\n")
-        print(f"wrote {out_dir / 'bench.json'}")
-    for e in errors:
-        print(f"taichi-sail: bench: {e}", file=sys.stderr)
-    return 1 if errors else 0
+"""Goal: one million f64 boats fit in under 2 GB of host memory."""
 
 
 def machine_info() -> dict:
@@ -178,7 +69,7 @@ class WorkerFailed(RuntimeError):
 
 def run_worker(spec: dict) -> dict:
     """Run one measurement in a fresh process; its last stdout line is a JSON object."""
-    cmd = [sys.executable, "-m", "taichi_sail.bench", "--worker", json.dumps(spec)]
+    cmd = [sys.executable, "-m", "taichi_sail.analysis.bench", "--worker", json.dumps(spec)]
     env = dict(os.environ, ENABLE_TAICHI_HEADER_PRINT="0")
     with tempfile.TemporaryDirectory(prefix="taichi-sail-bench-cache-") as cache:
         if not spec.get("warm_cache"):
@@ -191,7 +82,7 @@ def run_worker(spec: dict) -> dict:
         raise WorkerFailed(f"worker {spec['kind']} {spec.get('precision', '')} failed "
                            f"(exit {proc.returncode}):\n{proc.stderr[-4000:]}") from None
     if "error" in result:
-        raise UsageError(result["error"])
+        raise ArchUnavailableError(result["error"])
     return result
 
 
@@ -293,9 +184,8 @@ def measure(make_ensemble, n_boats: int, repeats: int, seconds: float, label: di
 
 
 def _taichi_worker(spec: dict) -> dict:
-    from . import runtime
-    from .engine import EnsembleSetup
-    from .errors import ArchUnavailableError
+    from taichi_sail.engines import runtime
+    from taichi_sail.engines.api import EnsembleSetup
 
     t0 = time.perf_counter()
     try:
@@ -303,7 +193,7 @@ def _taichi_worker(spec: dict) -> dict:
     except ArchUnavailableError as exc:
         return {"error": str(exc)}
     init_s = time.perf_counter() - t0
-    from .taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     def make(n):
         ens = TaichiEnsemble(EnsembleSetup.build(n, seed=0))
@@ -319,23 +209,13 @@ def _taichi_worker(spec: dict) -> dict:
                                       "init_s": init_s, "compile_s": compile_s}}
 
 
-# ----------------------------------------------------------------------------------------
-# Issue 3 hook: autopilot throughput rows.
-# The lead adds here the rows that measure the Taichi engine with the in-kernel autopilot
-# enabled (``ens.set_autopilot(True, target_x, target_y)``): build ensembles with ``make``
-# (or an own factory), enable the autopilot, and return ``measure(factory, n, repeats,
-# seconds, {**label, "engine": "taichi+autopilot"}, min_steps=TAICHI_MIN_STEPS)`` rows. Rows whose engine is not "numpy"
-# are printed by ``format_table`` with the NumPy baseline of the same N beside them.
-# Keep targets far enough away that no boat ARRIVES during the measurement (stopped boats
-# cost nothing and would inflate the rate; ``running_fraction`` in each row shows it).
-# ----------------------------------------------------------------------------------------
 AUTOPILOT_SIZES = (10_000, 100_000)
 
 
 def autopilot_rows(make, spec: dict, label: dict) -> list[dict]:
     """The same ensembles sailed by the in-kernel autopilot toward a target 1000 m away (so
     none arrives while timed), at N = 10,000 and 100,000 (or the sizes asked for, if smaller)."""
-    from .autopilot import DEFAULT_ANGLES
+    from taichi_sail.control.settings import DEFAULT_ANGLES
 
     def make_sailing(n):
         ens = make(n)
@@ -349,8 +229,8 @@ def autopilot_rows(make, spec: dict, label: dict) -> list[dict]:
 
 
 def _numpy_worker(spec: dict) -> dict:
-    from .engine import EnsembleSetup
-    from .numpy_engine import NumpyEnsemble
+    from taichi_sail.engines.api import EnsembleSetup
+    from taichi_sail.engines.numpy_engine import NumpyEnsemble
 
     def make(n):
         ens = NumpyEnsemble(EnsembleSetup.build(n, seed=0))
@@ -380,16 +260,15 @@ def _reset_peak() -> bool:
 
 
 def _memory_worker(spec: dict) -> dict:
-    from . import runtime
-    from .engine import EnsembleSetup
-    from .errors import ArchUnavailableError
-    from .wind import draw_randoms
+    from taichi_sail.engines import runtime
+    from taichi_sail.engines.api import EnsembleSetup
+    from taichi_sail.model.wind import draw_randoms
 
     try:
         runtime.init(spec["arch"], "f64", fallback_to_cpu=spec.get("fallback_to_cpu", False))
     except ArchUnavailableError as exc:
         return {"error": str(exc)}
-    from .taichi_engine import TaichiEnsemble
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     n = spec["n_boats"]
     _time_advance(TaichiEnsemble(EnsembleSetup.build(1)), 1)  # compile first: not part of the ensemble's cost
@@ -416,7 +295,7 @@ WORKERS = {"taichi": _taichi_worker, "numpy": _numpy_worker, "memory": _memory_w
 
 
 def worker_main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m taichi_sail.bench")
+    parser = argparse.ArgumentParser(prog="python -m taichi_sail.analysis.bench")
     parser.add_argument("--worker", required=True, help="JSON measurement spec (internal)")
     args = parser.parse_args(argv)
     spec = json.loads(args.worker)

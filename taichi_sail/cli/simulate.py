@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 
-from .cli_common import (
+from taichi_sail.cli.common import (
     UsageError,
     add_boat_options,
     add_engine_options,
@@ -18,9 +18,9 @@ from .cli_common import (
     number,
     wind_from_args,
 )
-from .engine import DEFAULT_DT, RUNNING, STATUS_NAMES, EnsembleSetup
-from .errors import ParameterError
-from .params import check_real
+from taichi_sail.engines.api import DEFAULT_DT, RUNNING, STATUS_NAMES, EnsembleSetup
+from taichi_sail.errors import ParameterError
+from taichi_sail.model.params import check_real
 
 CSV_HEADER = "t,x,y,vx,vy,alpha,alpha_dot,beta,beta_dot,rudder,sail,wind_x,wind_y"
 
@@ -93,7 +93,7 @@ def run(args) -> int:
         write(sys.stdout)
         sys.stdout.flush()
     else:
-        from .io_util import atomic_text
+        from taichi_sail.cli.output import atomic_text
 
         with atomic_text(args.out) as fh:
             write(fh)

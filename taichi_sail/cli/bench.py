@@ -1,0 +1,124 @@
+"""``taichi-sail bench``: the command that runs ``taichi_sail.analysis.bench`` and prints its table."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+from taichi_sail.analysis.bench import (
+    DEFAULT_SIZES,
+    MEMORY_BOATS,
+    WorkerFailed,
+    format_table,
+    machine_info,
+    run_worker,
+)
+from taichi_sail.cli.common import UsageError, integer, number
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="boat-steps/s of the Taichi engine against the NumPy engine",
+                       description="Measure boat-steps per second of the Taichi and NumPy engines at several "
+                                   "ensemble sizes, in f64 and f32; print a table and write bench.json.")
+    p.add_argument("--arch", choices=("cpu", "cuda", "vulkan"), default="cpu", help="Taichi backend (default cpu)")
+    p.add_argument("--fallback-to-cpu", action="store_true", help="use the CPU when --arch is absent")
+    p.add_argument("--sizes", type=sizes_type, default=DEFAULT_SIZES,
+                   help="comma-separated ensemble sizes (default 1000,10000,100000)")
+    p.add_argument("--precisions", type=precisions_type, default=("f64", "f32"),
+                   help="comma-separated Taichi precisions (default f64,f32)")
+    p.add_argument("--repeats", type=integer, default=5, help="timed repeats per measurement; median (default 5)")
+    p.add_argument("--seconds", type=number, default=0.5, help="target wall time of one repeat, s (default 0.5)")
+    p.add_argument("--numpy-max", type=integer, default=None,
+                   help="skip the NumPy engine above this ensemble size (default: measure every size)")
+    p.add_argument("--memory-boats", type=integer, default=MEMORY_BOATS,
+                   help="boats for the host-memory measurement, 0 to skip (default 1000000)")
+    p.add_argument("--warm-cache", action="store_true",
+                   help="let Taichi use its normal offline cache (compile time is then a cache load)")
+    p.add_argument("--quick", action="store_true",
+                   help="smoke test: sizes 100,1000, 2 repeats of ~0.05 s, 20,000 boats for memory")
+    p.add_argument("--out", metavar="DIR", default=None, help="write DIR/bench.json (default: print only)")
+    p.set_defaults(func=run)
+
+
+def sizes_type(text: str) -> tuple[int, ...]:
+    try:
+        sizes = tuple(int(s) for s in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of integers") from None
+    if not sizes or any(n < 1 or n > 10**8 for n in sizes):
+        raise argparse.ArgumentTypeError(f"{text!r}: each size must be an integer in [1, 100000000]")
+    return sizes
+
+
+def precisions_type(text: str) -> tuple[str, ...]:
+    precisions = tuple(p.strip() for p in text.split(","))
+    if not precisions or any(p not in ("f64", "f32") for p in precisions):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a comma-separated list of f64, f32")
+    return precisions
+
+
+def run(args) -> int:
+    if args.quick:
+        args.sizes, args.repeats, args.seconds = (100, 1000), 2, 0.05
+        args.memory_boats = min(args.memory_boats, 20_000)
+    if not 1 <= args.repeats <= 1000:
+        raise UsageError(f"--repeats: {args.repeats} is not accepted; expected an integer in [1, 1000]")
+    if not (math.isfinite(args.seconds) and 0.001 <= args.seconds <= 60):
+        raise UsageError(f"--seconds: {args.seconds} is not accepted; expected a number in [0.001, 60]")
+    if not 0 <= args.memory_boats <= 10**8:
+        raise UsageError(f"--memory-boats: {args.memory_boats} is not accepted; expected an integer in [0, 1e8]")
+    out_dir = None
+    if args.out is not None:
+        from taichi_sail.cli.output import prepare_out_dir
+
+        out_dir = prepare_out_dir(args.out)
+
+    common = {"sizes": list(args.sizes), "repeats": args.repeats, "seconds": args.seconds,
+              "warm_cache": args.warm_cache}
+    rows, compile_rows, errors = [], [], []
+
+    def attempt(spec):
+        # a worker that crashes is reported beside the rows that did get measured
+        try:
+            return run_worker(spec)
+        except WorkerFailed as exc:
+            errors.append(str(exc))
+            return None
+
+    for precision in args.precisions:
+        res = attempt({"kind": "taichi", "arch": args.arch, "precision": precision,
+                       "fallback_to_cpu": args.fallback_to_cpu, **common})
+        if res:
+            rows += res["rows"]
+            compile_rows.append(res["compile"])
+    numpy_sizes = [n for n in args.sizes if args.numpy_max is None or n <= args.numpy_max]
+    if numpy_sizes:
+        res = attempt({"kind": "numpy", **common, "sizes": numpy_sizes})
+        if res:
+            rows += res["rows"]
+    memory = None
+    if args.memory_boats:
+        memory = attempt({"kind": "memory", "arch": args.arch, "fallback_to_cpu": args.fallback_to_cpu,
+                          "n_boats": args.memory_boats, "warm_cache": args.warm_cache})
+    result = {
+        "machine": machine_info(),
+        "settings": {"arch": args.arch, "sizes": list(args.sizes), "precisions": list(args.precisions),
+                     "repeats": args.repeats, "seconds_per_repeat": args.seconds, "warm_cache": args.warm_cache},
+        "rows": rows,
+        "compile": compile_rows,
+        "memory": memory,
+        "errors": errors,
+    }
+    print(format_table(result))
+    if out_dir is not None:
+        from taichi_sail.cli.output import atomic_text
+
+        with atomic_text(out_dir / "bench.json") as fh:
+            json.dump(result, fh, indent=2)
+            fh.write("\n")
+        print(f"wrote {out_dir / 'bench.json'}")
+    for e in errors:
+        print(f"taichi-sail: bench: {e}", file=sys.stderr)
+    return 1 if errors else 0

@@ -1,0 +1,1 @@
+"""Drawings: the side, front and top views (SVG, PNG copies) and the result plots."""
