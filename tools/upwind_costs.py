@@ -1,18 +1,18 @@
-"""Issue 3, steady wind: where the dead-upwind VMG goes, at 4, 8 and 12 m/s (or ``--speeds``; sigma 0).
+"""Steady wind: where the dead-upwind VMG goes, at 4, 8 and 12 m/s (or ``--speeds``; sigma 0).
 
 For a target 1,000 m dead upwind, two runs per wind speed over 1,500 s after the first 100 s:
 one with ``beat_corridor`` 300 m (the boat tacks often) and one with no corridor (no tacks).
 Prints the height lost by the start from rest (the first 100 s), the legs' own VMG along the
 wind, and the height each tack costs: (legs-only gain - gain with tacks) / extra tacks.
 
-Usage: .venv/bin/python tools/upwind_costs_issue3.py [--speeds 4,8,12] [--setting NAME=VALUE ...]
+Usage: .venv/bin/python tools/upwind_costs.py [--speeds 4,8,12] [--setting NAME=VALUE ...]
 """
 
 import argparse
 import dataclasses
 import math
 
-from acceptance_issue3 import settings_from_args, wind_speeds_from_arg  # tools/ is on the path when a tool runs
+from acceptance import settings_from_args, wind_speeds_from_arg  # tools/ is on the path when a tool runs
 
 from taichi_sail.analysis.polar import autopilot_angles
 from taichi_sail.engines import runtime

@@ -1,11 +1,11 @@
-"""Issue 3, steady wind: the track of one boat beating with and without the pinch-and-foot cycle.
+"""Steady wind: the track of one boat beating with and without the pinch-and-foot cycle.
 
 A boat starts from rest toward a target 900 m dead upwind in steady wind and sails for
 ``--duration`` s, once with the autopilot's defaults (the cycle runs once the gust level has
 settled, about 100 s in) and once with ``pinch_max_gust=0`` (never). The picture shows both
 tracks with the wind blowing from the top of the page, and prints the progress to windward.
 
-Usage: .venv/bin/python tools/pinch_track_issue3.py [--wind 8] [--duration 900]
+Usage: .venv/bin/python tools/pinch_track.py [--wind 8] [--duration 900]
        [--out docs/images/pinch_and_foot.png]
 """
 
@@ -13,7 +13,7 @@ import argparse
 import math
 
 import numpy as np
-from acceptance_issue3 import wind_speeds_from_arg  # tools/ is on the path when a tool runs
+from acceptance import wind_speeds_from_arg  # tools/ is on the path when a tool runs
 
 from taichi_sail.analysis.polar import autopilot_angles
 from taichi_sail.control.settings import AutopilotSettings

@@ -1,7 +1,7 @@
-"""Issue 3 acceptance run: targets 300 m away in 8 directions, 256 boats each, wind 8/1/0.2
+"""Acceptance run of the autopilot: targets 300 m away in 8 directions, 256 boats each, wind 8/1/0.2
 (``--wind`` for others).
 
-Usage: .venv/bin/python tools/acceptance_issue3.py [--boats 256] [--duration 3600] [--seed 1]
+Usage: .venv/bin/python tools/acceptance.py [--boats 256] [--duration 3600] [--seed 1]
        [--wind 8,1,0.2] [--setting NAME=VALUE ...]
 Prints, per direction: share arrived by 1800 s and by the end, median arrival, tacks, VMG toward
 the target, and the polar's best upwind VMG for comparison. ``--setting`` overrides an
@@ -77,7 +77,7 @@ def main():
     ap.add_argument("--duration", type=float, default=3600.0)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--wind", default="8,1,0.2", metavar="MEAN,STD,DIR_STD",
-                    help="wind mean m/s, speed std m/s, direction std rad (the issue's 8,1,0.2)")
+                    help="wind mean m/s, speed std m/s, direction std rad (default 8,1,0.2)")
     ap.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE")
     args = ap.parse_args()
     settings = settings_from_args(ap, args.setting)

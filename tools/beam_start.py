@@ -1,4 +1,4 @@
-"""Issue 3, beam targets: why 90 and 270 deg differ. A mirror test.
+"""Beam targets: why 90 and 270 deg differ. A mirror test.
 
 Four blocks of boats, targets 300 m away exactly abeam of each block's mean wind at t = 0:
 the seed's start (heading toward the target, or away from it) and the mirror image of each
@@ -11,7 +11,7 @@ by 4.5 deg (its phases are not uniform, docs/model.md section 4); most of the di
 between the two kinds of start that this test shows comes from that lean, which swings back
 within about 60 s and heads one approach while it lifts the other.
 
-Usage: .venv/bin/python tools/beam_start_issue3.py [--boats 256] [--seed 11]
+Usage: .venv/bin/python tools/beam_start.py [--boats 256] [--seed 11]
 """
 
 import argparse

@@ -1,4 +1,4 @@
-"""Issue 3, steady wind: the autopilot's VMG toward a target 900 m dead upwind and one dead
+"""Steady wind: the autopilot's VMG toward a target 900 m dead upwind and one dead
 downwind at 4, 8 and 12 m/s (or ``--speeds``; sigma 0), to compare with the polar's best VMGs.
 
 Two figures per run: the closing speed, (distance at the start - distance at the end) / time, and
@@ -6,7 +6,7 @@ the speed made good along the wind (the polar's VMG): the boat's progress up or 
 divided by the time. On a beat to a target 900 m upwind the boat is often 1,000 m across the wind
 at the end, which the closing speed counts against it and the polar's VMG does not.
 
-Usage: .venv/bin/python tools/steady_vmg_issue3.py [--distance 900] [--duration 1800]
+Usage: .venv/bin/python tools/steady_vmg.py [--distance 900] [--duration 1800]
        [--speeds 4,6,8,10,12] [--setting NAME=VALUE ...]
 """
 
@@ -14,7 +14,7 @@ import argparse
 import math
 
 import numpy as np
-from acceptance_issue3 import settings_from_args, wind_speeds_from_arg  # tools/ is on the path
+from acceptance import settings_from_args, wind_speeds_from_arg  # tools/ is on the path
 
 from taichi_sail.analysis.polar import autopilot_angles
 from taichi_sail.engines import runtime
