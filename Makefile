@@ -1,5 +1,5 @@
 # Quick start: `make run` (the main job) and `make test` (the whole suite). Both set up
-# everything on a fresh clone: .venv, the project with its test extras, and Chromium.
+# everything on a fresh clone: .venv, the project with its test and envs extras, and Chromium.
 SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv
@@ -11,7 +11,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -e '.[test,envs]'
 	touch $(STAMP)
 
 # Debian's Chromium for the browser tests (Playwright drives it; it never downloads a browser)

@@ -9,9 +9,11 @@ The step (both engines, identically):
 1. boats whose status is not RUNNING do nothing;
 2. the actual rudder and sail move toward their commands by at most rate * dt, then are
    clamped to their limits, and are held through the step;
-3. one classical RK4 step of section 5, the wind evaluated at t, t + dt/2 and t + dt;
+3. one classical RK4 step of section 5, the wind evaluated at t, t + dt/2 and t + dt, where t
+   is the boat's own time (``Ensemble.boat_time``: the engine's unless the boat was restarted);
 4. a non-finite new state keeps the last finite state and sets NONFINITE; |beta| >= pi/2
-   sets CAPSIZED; both record the time.
+   sets CAPSIZED; both record the time;
+5. ``wind_x``/``wind_y`` keep the wind at the boat's new time (what its instruments see next).
 """
 
 from __future__ import annotations
@@ -160,6 +162,9 @@ def start_state(n_boats: int) -> dict[str, np.ndarray]:
     state["rudder_cmd"] = state["rudder"].copy()
     state["sail_cmd"] = state["sail"].copy()
     state["stop_time"] = np.full(n_boats, np.nan)
+    state["wind_x"] = np.zeros(n_boats)
+    state["wind_y"] = np.zeros(n_boats)
+    state["start_step"] = np.zeros(n_boats, dtype=np.int32)
     for name in AUTOPILOT_FLOATS:
         state[name] = np.zeros(n_boats)
     state["arrival_radius"][:] = AutopilotSettings().arrival_radius
@@ -171,8 +176,11 @@ def start_state(n_boats: int) -> dict[str, np.ndarray]:
     return state
 
 
-FLOAT_QUANTITIES = STATE_NAMES + ("rudder", "sail", "rudder_cmd", "sail_cmd", "stop_time") + AUTOPILOT_FLOATS
-INT_QUANTITIES = ("status",) + AUTOPILOT_INTS
+FLOAT_QUANTITIES = (STATE_NAMES + ("rudder", "sail", "rudder_cmd", "sail_cmd", "stop_time", "wind_x", "wind_y")
+                    + AUTOPILOT_FLOATS)
+INT_QUANTITIES = ("status", "start_step") + AUTOPILOT_INTS
+OBSERVED_QUANTITIES = STATE_NAMES + ("rudder", "sail", "wind_x", "wind_y", "status")
+"""What ``Ensemble.observed()`` reads in one go: the state, the actual actuators, the wind, the status."""
 
 
 class Ensemble:
@@ -180,8 +188,11 @@ class Ensemble:
 
     Attributes read through ``state()``/``get()``: the 8 state quantities (``STATE_NAMES``,
     each (N,), SI, world frame), ``rudder`` and ``sail`` (actual angles, rad), their commands
-    ``rudder_cmd``/``sail_cmd``, ``status`` (N,) int and ``stop_time`` (N,) s (time at which
-    a boat stopped running, NaN while running). ``t`` is the simulated time, s.
+    ``rudder_cmd``/``sail_cmd``, ``status`` (N,) int and ``stop_time`` (N,) s (the boat's own
+    time at which it stopped running, NaN while running), ``wind_x``/``wind_y`` (N,) m/s (the
+    true wind at the boat at its current time, world frame, as the engine last evaluated it) and
+    ``start_step`` (N,) int (the engine step at which the boat's own clock read zero: 0, or the
+    step of its last ``restart``). ``t`` is the engine's time, s; ``boat_time()`` each boat's.
     """
 
     engine_name = "base"
@@ -285,6 +296,11 @@ class Ensemble:
         self.polar_table = np.ascontiguousarray(np.broadcast_to(table, (n_designs, TABLE_WIDTH)))
         self._upload_autopilot_tables()
 
+    def observed(self) -> dict[str, np.ndarray]:
+        """Copies of the ``OBSERVED_QUANTITIES``, (N,) each (status int32, the others float64);
+        engines may read them in one transfer."""
+        return {n: self.get(n) for n in OBSERVED_QUANTITIES}
+
     def state(self) -> np.ndarray:
         """The state as an (N, 8) float64 array in ``STATE_NAMES`` order."""
         return np.stack([self.get(n).astype(np.float64) for n in STATE_NAMES], axis=1)
@@ -295,13 +311,112 @@ class Ensemble:
         out.update({n: self.get(n).astype(np.int32) for n in INT_QUANTITIES})
         return out
 
-    def wind_at(self, t: float | None = None) -> np.ndarray:
-        """True wind velocity of every boat at time t (default now), (N, 2) m/s, world frame."""
+    def boat_time(self) -> np.ndarray:
+        """Each boat's own time, s, (N,): the engine time since the boat's last ``restart``."""
+        return (self.steps_done - self.get("start_step").astype(np.int64)) * self.dt
+
+    def wind_at(self, t=None) -> np.ndarray:
+        """True wind velocity of every boat at time t, s (scalar or (N,); default each boat's
+        own time now), (N, 2) m/s, world frame."""
         from taichi_sail.model.wind import wind_velocity
 
         s = self.setup
-        t = self.t if t is None else t
+        t = self.boat_time() if t is None else t
         return wind_velocity(t, s.omega, s.phase, s.wind[:, 0], s.wind[:, 1], s.wind[:, 2])
+
+    def restart(self, boats, randoms=None, wind: Sequence[WindParams] | None = None,
+                designs: Sequence[BoatParams] | None = None) -> None:
+        """Start some boats again, as if just built, while the others sail on.
+
+        The selected boats get the start state (``start_state``: at rest at the origin,
+        manual mode, RUNNING) and their clock restarts at zero (``start_step`` = the
+        current step), so from the next ``advance`` they sail exactly as boat 0 of a new
+        ensemble of one with the same design, wind and randoms would.
+
+        Parameters
+        ----------
+        boats : int array (m,), distinct indices of the boats to restart
+        randoms : ndarray (m, 2, 2, 16) in (0, 1], their new wind realizations (default: keep)
+        wind : m WindParams, their new wind parameters (default: keep)
+        designs : m BoatParams, their new designs (default: keep). The first restart with
+            designs turns ``setup.unique_designs`` into one entry per boat (``design_index``
+            = arange(N)) so that later ones cost O(m); a new design gets the default polar
+            angles (``set_polar_angles`` sets others).
+        """
+        index = np.asarray(boats)
+        if index.ndim != 1 or not np.issubdtype(index.dtype, np.integer) or (
+                index.size and (index.min() < 0 or index.max() >= self.n_boats)) or np.unique(index).size != index.size:
+            raise ParameterError("boats to restart", np.asarray(boats).tolist() if index.size < 20 else index.shape,
+                                 f"distinct integer indices in [0, {self.n_boats - 1}]")
+        index = index.astype(np.int32)
+        m = index.size
+        if m == 0:
+            return
+        setup = self.setup
+        if randoms is not None:
+            r = check_randoms(randoms, m)
+            omega, phase = frequencies_and_phases(np.broadcast_to(r, (m, *r.shape[1:])))
+            setup.omega[index], setup.phase[index] = omega, phase
+            self._write_setup_rows("omega", index, setup.omega[index])
+            self._write_setup_rows("phase", index, setup.phase[index])
+        if wind is not None:
+            winds = list(wind)
+            if len(winds) != m or not all(isinstance(w, WindParams) for w in winds):
+                raise ParameterError("wind", f"{len(winds)} values", f"{m} WindParams, one per restarted boat")
+            setup.wind[index] = [[w.mean, w.std, w.dir_std] for w in winds]
+            self._write_setup_rows("wind_par", index, setup.wind[index])
+        if designs is not None:
+            designs = list(designs)
+            if len(designs) != m or not all(isinstance(d, BoatParams) for d in designs):
+                raise ParameterError("designs", f"{len(designs)} values", f"{m} BoatParams, one per restarted boat")
+            self._per_boat_designs()
+            for i, d in zip(index, designs):
+                setup.designs[i] = d
+                setup.unique_designs[i] = d
+            setup.boats[index] = boat_table(designs)
+            self.polar_table[index] = DEFAULT_ANGLES.as_row()
+            self._write_setup_rows("boat", index, setup.boats[index])
+            self._write_setup_rows("polar", index, self.polar_table[index])
+        start = start_state(m)
+        start["start_step"][:] = self.steps_done
+        for name in FLOAT_QUANTITIES + INT_QUANTITIES:
+            if name not in ("wind_x", "wind_y"):
+                self._write_rows(name, index, start[name])
+        self._write_wind_now(index)
+
+    def _per_boat_designs(self) -> None:
+        """Give every boat its own entry of ``setup.unique_designs`` and of the polar table."""
+        setup = self.setup
+        if len(setup.unique_designs) == self.n_boats and np.array_equal(setup.design_index, np.arange(self.n_boats)):
+            return
+        self.polar_table = np.ascontiguousarray(self.polar_table[setup.design_index])
+        setup.unique_designs = list(setup.designs)
+        setup.design_index = np.arange(self.n_boats, dtype=np.int32)
+        self._upload_design_index()
+        self._upload_autopilot_tables()
+
+    # --- engines may provide faster forms ---
+    def _write_rows(self, name: str, index: np.ndarray, values: np.ndarray) -> None:
+        """Set quantity ``name`` of the boats ``index`` (m,) to ``values`` (m,)."""
+        full = self.get(name)
+        full[index] = values
+        self.set(name, full)
+
+    def _write_setup_rows(self, name: str, index: np.ndarray, values: np.ndarray) -> None:
+        """Engines that keep copies of the setup's arrays (boat, wind_par, omega, phase, polar) update rows here."""
+
+    def _upload_design_index(self) -> None:
+        """Engines that keep a copy of ``setup.design_index`` refresh it here."""
+
+    def _write_wind_now(self, index: np.ndarray) -> None:
+        """Set ``wind_x``/``wind_y`` of the boats ``index`` to their wind at their own time."""
+        from taichi_sail.model.wind import wind_velocity
+
+        s = self.setup
+        w = wind_velocity(self.boat_time()[index], s.omega[index], s.phase[index], s.wind[index, 0],
+                          s.wind[index, 1], s.wind[index, 2])
+        self._write_rows("wind_x", index, w[:, 0])
+        self._write_rows("wind_y", index, w[:, 1])
 
     def boat_column(self, name: str) -> np.ndarray:
         return self.setup.boats[:, BOAT_COLUMNS.index(name)]

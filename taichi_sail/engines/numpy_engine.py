@@ -41,6 +41,7 @@ class NumpyEnsemble(Ensemble):
         self._q = {n: init[n] for n in FLOAT_QUANTITIES + INT_QUANTITIES if n not in STATE_NAMES}
         self.printed_rudder_sign = printed_rudder_sign
         self.precision = "f64"
+        self._write_wind_now(np.arange(self.n_boats))
 
     _STATE_INDEX = {n: i for i, n in enumerate(STATE_NAMES)}
 
@@ -56,6 +57,16 @@ class NumpyEnsemble(Ensemble):
         else:
             dtype = np.int32 if name in INT_QUANTITIES else np.float64
             self._q[name] = np.broadcast_to(np.asarray(values, dtype=dtype), (self.n_boats,)).copy()
+
+    def _write_rows(self, name: str, index: np.ndarray, values: np.ndarray) -> None:
+        if name in self._STATE_INDEX:
+            self._y[index, self._STATE_INDEX[name]] = values
+        else:
+            self._q[name][index] = values
+
+    def _write_setup_rows(self, name: str, index: np.ndarray, values: np.ndarray) -> None:
+        if name == "boat":
+            self.boat = BoatArrays.from_table(self.setup.boats)
 
     def _wind(self, t):
         s = self.setup
@@ -77,7 +88,7 @@ class NumpyEnsemble(Ensemble):
             running = status == RUNNING
             if not running.any():
                 break
-            t = (self.steps_done + i) * dt
+            t = (self.steps_done + i - self._q["start_step"]) * dt  # each boat's own time, (N,)
             numpy_autopilot(self, t, running)
             self._slew(running)
             rudder, sail, boat, y = self._q["rudder"], self._q["sail"], self.boat, self._y
@@ -103,4 +114,7 @@ class NumpyEnsemble(Ensemble):
             status[bad] = NONFINITE
             status[capsized] = CAPSIZED
             status[arrived] = ARRIVED
-            q["stop_time"][bad | capsized | arrived] = t + dt
+            stopped = bad | capsized | arrived
+            q["stop_time"][stopped] = (t + dt)[stopped]
+            q["wind_x"] = np.where(running, w1[0], q["wind_x"])
+            q["wind_y"] = np.where(running, w1[1], q["wind_y"])

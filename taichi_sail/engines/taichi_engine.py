@@ -37,7 +37,14 @@ from taichi_sail.control.settings import (
     AutopilotSettings,
 )
 from taichi_sail.engines import runtime
-from taichi_sail.engines.api import FLOAT_QUANTITIES, INT_QUANTITIES, Ensemble, EnsembleSetup, start_state
+from taichi_sail.engines.api import (
+    FLOAT_QUANTITIES,
+    INT_QUANTITIES,
+    OBSERVED_QUANTITIES,
+    Ensemble,
+    EnsembleSetup,
+    start_state,
+)
 from taichi_sail.model.physics import BOAT_COLUMNS, STATE_NAMES
 
 WIND_RESYNC = 64
@@ -62,6 +69,11 @@ def _build_kernels():
     nd2 = ti.types.ndarray(dtype=float, ndim=2)
     nd3 = ti.types.ndarray(dtype=float, ndim=3)
     ndi = ti.types.ndarray(dtype=ti.i32, ndim=1)
+    # NumPy arrays passed straight to a kernel need the precision named (``float`` resolves only for ti.ndarray)
+    fp = ti.f64 if runtime.current()["precision"] == "f64" else ti.f32
+    np1 = ti.types.ndarray(dtype=fp, ndim=1)
+    np2 = ti.types.ndarray(dtype=fp, ndim=2)
+    np3 = ti.types.ndarray(dtype=fp, ndim=3)
     C = _COL
 
     @ti.func
@@ -223,7 +235,7 @@ def _build_kernels():
     def advance(n_steps: ti.i32, step0: ti.i32, dt: float,
                 x: nd1, y: nd1, vx: nd1, vy: nd1, alpha: nd1, alpha_dot: nd1, beta: nd1, beta_dot: nd1,
                 rudder: nd1, sail: nd1, rudder_cmd: nd1, sail_cmd: nd1,
-                status: ndi, stop_time: nd1,
+                status: ndi, stop_time: nd1, start_step: ndi, wind_x: nd1, wind_y: nd1,
                 mode: ndi, tack_side: ndi, tacks: ndi, gybes: ndi, zone: ndi, wearing: ndi,
                 target_x: nd1, target_y: nd1, arrival_radius: nd1, heading_setpoint: nd1, last_tack_time: nd1,
                 wind_est_x: nd1, wind_est_y: nd1, wind_mean_x: nd1, wind_mean_y: nd1,
@@ -248,12 +260,13 @@ def _build_kernels():
                 slow = ti.min(1.0, dt / settings[S["mean_wind_time_constant"]])
                 cs0, sn0 = half_step_rotors(i, 0, dt, omega)
                 cs1, sn1 = half_step_rotors(i, 1, dt, omega)
-                t0 = step0 * dt
+                clock0 = step0 - start_step[i]  # the boat's own step count (restarted boats start at 0)
+                t0 = clock0 * dt
                 s0, c0 = load_phases(i, 0, t0, omega, phase)
                 s1, c1 = load_phases(i, 1, t0, omega, phase)
                 n = 0
                 while n < n_steps:
-                    t = (step0 + n) * dt
+                    t = (clock0 + n) * dt
                     if n > 0 and n % WIND_RESYNC == 0:
                         s0, c0 = load_phases(i, 0, t, omega, phase)
                         s1, c1 = load_phases(i, 1, t, omega, phase)
@@ -461,6 +474,49 @@ def _build_kernels():
                 wind_mean_x[i], wind_mean_y[i] = mean_wind[0], mean_wind[1]
                 path_length[i], max_heel[i] = path, heel_max
                 foot_start_time[i], wind_gust[i] = foot_start, gust
+                w_now = wind_from_sums(i, wind_par, s0.sum(), s1.sum())
+                wind_x[i], wind_y[i] = w_now[0], w_now[1]
+
+    @ti.kernel
+    def wind_now(index: ndi, clock: ndi, dt: float, wind_par: nd2, omega: nd3, phase: nd3, wind_x: nd1, wind_y: nd1):
+        """The wind of boats ``index`` at their own time clock * dt, evaluated directly, as ``advance``
+        does at the start of a launch."""
+        for k in range(index.shape[0]):
+            i = index[k]
+            s0, _ = load_phases(i, 0, clock[k] * dt, omega, phase)
+            s1, _ = load_phases(i, 1, clock[k] * dt, omega, phase)
+            w = wind_from_sums(i, wind_par, s0.sum(), s1.sum())
+            wind_x[i], wind_y[i] = w[0], w[1]
+
+    @ti.kernel
+    def gather_observed(x: nd1, y: nd1, vx: nd1, vy: nd1, alpha: nd1, alpha_dot: nd1, beta: nd1, beta_dot: nd1,
+                        rudder: nd1, sail: nd1, wind_x: nd1, wind_y: nd1, status: ndi, out: np2):
+        """api.OBSERVED_QUANTITIES into the columns of out (N, 13); status as a float."""
+        for i in range(x.shape[0]):
+            out[i, 0], out[i, 1], out[i, 2], out[i, 3] = x[i], y[i], vx[i], vy[i]
+            out[i, 4], out[i, 5], out[i, 6], out[i, 7] = alpha[i], alpha_dot[i], beta[i], beta_dot[i]
+            out[i, 8], out[i, 9], out[i, 10], out[i, 11] = rudder[i], sail[i], wind_x[i], wind_y[i]
+            out[i, 12] = ti.cast(status[i], fp)
+
+    @ti.kernel
+    def scatter1(index: ndi, values: np1, out: np1):
+        for k in range(index.shape[0]):
+            out[index[k]] = values[k]
+
+    @ti.kernel
+    def scatter1i(index: ndi, values: ndi, out: ndi):
+        for k in range(index.shape[0]):
+            out[index[k]] = values[k]
+
+    @ti.kernel
+    def scatter2(index: ndi, values: np2, out: np2):
+        for k, j in ti.ndrange(index.shape[0], values.shape[1]):
+            out[index[k], j] = values[k, j]
+
+    @ti.kernel
+    def scatter3(index: ndi, values: np3, out: np3):
+        for k, j, q in ti.ndrange(index.shape[0], values.shape[1], values.shape[2]):
+            out[index[k], j, q] = values[k, j, q]
 
     @ti.kernel
     def wind_series(n_steps: ti.i32, dt: float, boat_index: ti.i32, wind_par: nd2, omega: nd3, phase: nd3,
@@ -487,7 +543,9 @@ def _build_kernels():
             w = wind_from_sums(i, wind_par, s0.sum(), s1.sum())
             out[2 * n_steps, 0], out[2 * n_steps, 1] = w[0], w[1]
 
-    return {"advance": advance, "wind_series": wind_series, "derivative": derivative,
+    return {"advance": advance, "wind_series": wind_series, "derivative": derivative, "wind_now": wind_now,
+            "gather_observed": gather_observed,
+            "scatter1": scatter1, "scatter1i": scatter1i, "scatter2": scatter2, "scatter3": scatter3,
             "rot": rot, "vec2": vec2}
 
 
@@ -533,8 +591,9 @@ class TaichiEnsemble(Ensemble):
                             ("phase", setup.phase), ("limits", setup.limits.as_array())):
             self._params[name] = self._upload(value)
         self._design_index = ti.ndarray(ti.i32, shape=n)
-        self._design_index.from_numpy(setup.design_index.astype(np.int32))
+        self._upload_design_index()
         self._upload_autopilot_tables()
+        self._write_wind_now(np.arange(n, dtype=np.int32))
 
     def _upload(self, value: np.ndarray):
         import taichi as ti
@@ -547,6 +606,29 @@ class TaichiEnsemble(Ensemble):
     def _upload_autopilot_tables(self) -> None:
         self._params["settings"] = self._upload(self.settings_array)
         self._params["polar"] = self._upload(self.polar_table)
+
+    def _upload_design_index(self) -> None:
+        self._design_index.from_numpy(self.setup.design_index.astype(np.int32))
+
+    def _write_rows(self, name: str, index: np.ndarray, values: np.ndarray) -> None:
+        self._check_alive()
+        if name in INT_QUANTITIES:
+            kernels()["scatter1i"](index, np.ascontiguousarray(values, dtype=np.int32), self._arrays[name])
+        else:
+            kernels()["scatter1"](index, np.ascontiguousarray(values, dtype=self.real), self._arrays[name])
+
+    def _write_setup_rows(self, name: str, index: np.ndarray, values: np.ndarray) -> None:
+        self._check_alive()
+        values = np.ascontiguousarray(values, dtype=self.real)
+        kernels()["scatter3" if values.ndim == 3 else "scatter2"](index, values, self._params[name])
+
+    def _write_wind_now(self, index: np.ndarray) -> None:
+        """The wind at the boats' own time, evaluated in the kernel's precision and arithmetic."""
+        self._check_alive()
+        index = np.ascontiguousarray(index, dtype=np.int32)
+        clock = (self.steps_done - self.get("start_step")[index]).astype(np.int32)
+        p, a = self._params, self._arrays
+        kernels()["wind_now"](index, clock, self.dt, p["wind_par"], p["omega"], p["phase"], a["wind_x"], a["wind_y"])
 
     def _check_alive(self):
         if self.generation != runtime.generation:
@@ -562,12 +644,20 @@ class TaichiEnsemble(Ensemble):
         values = np.broadcast_to(np.asarray(values, dtype=dtype), (self.n_boats,))
         self._arrays[name].from_numpy(np.ascontiguousarray(values))
 
+    def observed(self) -> dict[str, np.ndarray]:
+        self._check_alive()
+        out = np.empty((self.n_boats, len(OBSERVED_QUANTITIES)), dtype=self.real)
+        kernels()["gather_observed"](*(self._arrays[n] for n in OBSERVED_QUANTITIES), out)
+        q = {n: out[:, k].astype(np.float64) for k, n in enumerate(OBSERVED_QUANTITIES)}
+        q["status"] = q["status"].astype(np.int32)
+        return q
+
     def _advance(self, n_steps: int) -> None:
         self._check_alive()
         a, p = self._arrays, self._params
         kernels()["advance"](n_steps, self.steps_done, self.dt,
                              *(a[n] for n in STATE_NAMES), a["rudder"], a["sail"], a["rudder_cmd"], a["sail_cmd"],
-                             a["status"], a["stop_time"],
+                             a["status"], a["stop_time"], a["start_step"], a["wind_x"], a["wind_y"],
                              *(a[n] for n in AUTOPILOT_INTS + AUTOPILOT_FLOATS),  # the kernel's argument order
                              p["boat"], p["wind_par"], p["omega"], p["phase"], p["limits"],
                              p["settings"], p["polar"], self._design_index)

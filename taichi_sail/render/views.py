@@ -730,3 +730,15 @@ def svg_to_png(svg: str, path, scale: float = 2.0) -> None:
     import cairosvg  # imported here: the drawings themselves need nothing outside the standard library
 
     cairosvg.svg2png(bytestring=svg.encode("utf-8"), write_to=str(path), scale=scale)
+
+
+def svg_to_rgb_array(svg: str, scale: float = 1.0):
+    """Render SVG text to an (H, W, 3) uint8 RGB array with CairoSVG (needs libcairo2) and Pillow."""
+    import io
+
+    import cairosvg
+    import numpy as np
+    from PIL import Image
+
+    png = cairosvg.svg2png(bytestring=svg.encode("utf-8"), scale=scale)
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
