@@ -130,15 +130,16 @@ def plot(history: list[dict], reference: dict, path: Path) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--iterations", type=int, default=40)
-    ap.add_argument("--population", type=int, default=64, help="parameter vectors per iteration")
-    ap.add_argument("--episodes", type=int, default=32, help="episodes per parameter vector")
+    ap.add_argument("--iterations", type=int, default=200)
+    ap.add_argument("--population", type=int, default=40, help="parameter vectors per iteration")
+    ap.add_argument("--episodes", type=int, default=12, help="episodes per parameter vector")
     ap.add_argument("--elite", type=float, default=0.2, help="fraction kept to refit the Gaussian")
-    ap.add_argument("--init-std", type=float, default=1.0)
+    ap.add_argument("--init-std", type=float, default=0.5)
     ap.add_argument("--min-std", type=float, default=0.05)
     ap.add_argument("--eval-episodes", type=int, default=1000, help="held-out episodes, policy and autopilot")
-    ap.add_argument("--check-episodes", type=int, default=256, help="episodes of the mean policy per iteration")
-    ap.add_argument("--max-episode-seconds", type=float, default=200.0)
+    ap.add_argument("--check-episodes", type=int, default=128, help="episodes of the mean policy per iteration")
+    ap.add_argument("--max-episode-seconds", type=float, default=200.0, help="time limit of the held-out episodes")
+    ap.add_argument("--train-seconds", type=float, default=120.0, help="time limit of the training episodes")
     ap.add_argument("--minutes", type=float, default=20.0, help="stop training after this wall time")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", required=True)
@@ -155,7 +156,7 @@ def main(argv=None) -> int:
 
     options = {"max_episode_seconds": args.max_episode_seconds}
     n_train = args.population * args.episodes
-    train_env = SailboatVectorEnv(num_envs=n_train, **options)
+    train_env = SailboatVectorEnv(num_envs=n_train, max_episode_seconds=args.train_seconds)
     eval_env = SailboatVectorEnv(num_envs=args.eval_episodes, **options)
     check_env = SailboatVectorEnv(num_envs=args.check_episodes, **options)
     rng = np.random.default_rng(args.seed)
