@@ -1,0 +1,286 @@
+"""The autopilot's algorithm, in its NumPy form (the oracle of the kernel form).
+
+The algorithm itself is written twice, as the engines are: ``autopilot_step`` in
+``taichi_engine`` (a ``ti.func`` run inside the kernel for every boat) and
+``numpy_autopilot`` here (vectorized, the oracle). Both follow this description:
+
+Instruments (nothing else is read): position, velocity over ground, heading alpha, yaw
+rate, heel beta, and the apparent wind at the masthead (hull frame), i.e.
+``aw = (v_W - v) R(-alpha) - [0, h_mast beta_dot]``, h_mast = H + H_B + H_S.
+
+Every step, for a boat in MODE_TARGET:
+1. True wind from the wind triangle, ``tw = aw R(alpha) + v`` (world frame), low-pass
+   filtered with time constant ``wind_time_constant``; it blows *from* ``theta``. A second,
+   slow filter (``mean_wind_time_constant``) gives the mean wind, from ``theta_m``.
+1b. The gust level: |estimate - mean| / |mean|, low-passed with the same slow time constant,
+   GUST_START before the first measurement.
+2. Bearing b and distance d to the target; d <= arrival radius ends the run (ARRIVED).
+3. Signed true wind angle of the target, ``r = wrap(b - theta)``. With the polar's best
+   upwind-VMG angle A, the course C made good there (A plus the leeway; about 90 deg for the
+   reference boat, which slides sideways a lot) and the best downwind-VMG angle D at the
+   estimated wind speed:
+   - |r| < C (the target cannot be fetched): beat, heading theta + s A on tack s;
+     tack (s -> -s) once the target lies on the other tack's layline, ``-s r >= C - hysteresis``
+     (drawn with the course, not the heading: a tack on a heading layline falls short by the
+     leeway and has to be repeated), or once the target lies ``beat_corridor`` across the
+     wind on the other side, ``d sin(-s r) >= beat_corridor``, or once the wind has headed
+     this tack, ``s wrap(theta - theta_m) >= header_tack max(1, header_full_wind / tws)`` with
+     ``tws <= header_max_wind``
+     (the other tack is then lifted: in shifting wind that is what gains to windward); never
+     sooner than ``min_tack_interval`` after the last one. Shooting (ZONE_SHOOT, part of the beat): within
+     ``final_approach`` of the target, with the target on the tack's side (s r > 0),
+     ``d <= shoot_coast v^2`` and ``d cos r - radius <= shoot_reach v^2`` (v the boat speed),
+     the bow luffs up to theta + s ``pinch_angle`` and the momentum carries the boat to
+     windward; it goes on, without tacking, until the target crosses the wind, the boat
+     leaves ``final_approach`` or slows to ``SHOOT_END_SPEED``;
+   - |r| > D (dead downwind sailing is slower than gybing downwind): heading theta + s D,
+     gybing on the mirrored layline, ``(-s r) mod 2 pi <= D + hysteresis``; not within
+     ``final_approach`` of the target, where it steers straight at it (below);
+   - otherwise steer the course over ground at the target: the bow points off the bearing
+     by the leeway (heading minus course), at most ``max_leeway_correction``; beyond
+     ``final_approach``, a target less than ``reach_margin`` outside the layline turns the bow
+     higher by the shortfall, ``lay + reach_margin - |r|`` (height banked against a header);
+     never closer to the wind than A (there the sail is trimmed as on a beat); s follows the
+     side the wind is on.
+   Pinch and foot: on a beat (not shooting, not wearing, beyond ``final_approach``), while the
+   gust level (step 1b) is below ``pinch_max_gust min(1, pinch_wind_light / tws)`` and the
+   design's calibration keeps the cycle at this wind speed (``PolarAngles.pinch_cycle``), the
+   heading is theta + s ``foot_angle`` for ``foot_time``, then theta + s (pinch angle) for the
+   pinch time (``pinch_angle_light`` / ``pinch_time_light`` up to ``pinch_wind_light``, the
+   ``_strong`` values from ``pinch_wind_strong``, linear in between), and again; the clock
+   (``foot_start_time``) restarts whenever the cycle is not running.
+   A boat leaving a beat or a run keeps its side; re-entering uses it again (no chatter).
+   With ``wear_instead_of_tack``, a change of tack, and any turn of over 90 deg whose short
+   way crosses head to wind, goes round through downwind (``wearing`` holds the direction).
+4. Rudder: the leeway angle as feed-forward (a rudder aligned with the flow past the stern
+   makes no yaw moment; without it a heading is held only with a large standing error) plus
+   PD on the heading error: ``gamma = wrap(course - alpha) - k_p wrap(h - alpha) + k_d alpha_dot``
+   (positive gamma turns the boat clockwise; the feed-forward only above 0.3 m/s), clamped.
+5. Sail: while beating or running, the sail that gave the polar's best upwind or downwind
+   VMG; otherwise the polar's sail table, |delta|(wind speed, |true wind angle of the heading|);
+   both read with the estimated true wind (the wind triangle of step 1, i.e. from the apparent
+   wind); while wearing with the wind abaft the beam in at least ``wear_centre_wind``, 0 (the
+   centre line: no crash gybe); set to leeward (delta = -sign(twa) |delta|), and eased by
+   ``heel_ease`` per radian of heel
+   beyond ``heel_limit`` (``pinch_heel_limit`` while pinching and footing; the table itself only
+   holds sail angles whose steady heel is within ``heel_limit``).
+
+MODE_HEADING holds ``heading_setpoint`` with the same rudder law and leaves the sail at its
+command (the polar's runs). MODE_MANUAL follows ``command()``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from taichi_sail.model.physics import rotate
+
+from .settings import (
+    COURSE_COLUMN,
+    CYCLE_COLUMN,
+    GUST_START,
+    MODE_MANUAL,
+    MODE_TARGET,
+    N_TABLE_TWA,
+    PINCH_WIND_SPAN_MIN,
+    POLAR_WIND_SPEEDS,
+    SAIL_COLUMN,
+    SETTING_INDEX,
+    SHOOT_END_SPEED,
+    TABLE_TWA_STEP_DEG,
+    WEAR_DONE,
+    ZONE_BEAT,
+    ZONE_DIRECT,
+    ZONE_RUN,
+    ZONE_SHOOT,
+    wrap,
+)
+
+
+def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
+    """One control step of the autopilot for every running boat of a ``NumpyEnsemble``.
+
+    Reads only the instruments (state and the masthead apparent wind), writes the rudder and
+    sail commands and the autopilot's own state. See the module docstring for the algorithm.
+    """
+    q, boat, s = ens._q, ens.boat, ens.settings_array
+    mode = q["mode"]
+    active = running & (mode != MODE_MANUAL)
+    if not active.any():
+        return
+    x, y, vx, vy, alpha, alpha_dot, beta, beta_dot = ens._y.T
+    wind = ens._wind(t)
+    # --- instruments: apparent wind at the masthead, hull frame ---
+    aw_x, aw_y = rotate(wind[0] - vx, wind[1] - vy, -alpha)
+    aw_y = aw_y - boat.masthead_height * beta_dot
+    # --- true wind from the triangle, filtered ---
+    tw_x, tw_y = rotate(aw_x, aw_y, alpha)
+    tw_x, tw_y = tw_x + vx, tw_y + vy
+    first = (q["wind_est_x"] == 0.0) & (q["wind_est_y"] == 0.0)  # no estimate yet (true wind is never 0)
+    gain = min(1.0, ens.dt / s[SETTING_INDEX["wind_time_constant"]])
+    q["wind_est_x"] = np.where(active, np.where(first, tw_x, q["wind_est_x"] + gain * (tw_x - q["wind_est_x"])),
+                               q["wind_est_x"])
+    q["wind_est_y"] = np.where(active, np.where(first, tw_y, q["wind_est_y"] + gain * (tw_y - q["wind_est_y"])),
+                               q["wind_est_y"])
+    slow = min(1.0, ens.dt / s[SETTING_INDEX["mean_wind_time_constant"]])
+    for c, tw_c in (("x", tw_x), ("y", tw_y)):
+        mean = q["wind_mean_" + c]
+        q["wind_mean_" + c] = np.where(active, np.where(first, tw_c, mean + slow * (tw_c - mean)), mean)
+    # boats not yet measuring have no mean wind (0): kept finite, their gust level is not updated
+    deviation = np.hypot(q["wind_est_x"] - q["wind_mean_x"], q["wind_est_y"] - q["wind_mean_y"]) / np.maximum(
+        np.hypot(q["wind_mean_x"], q["wind_mean_y"]), 1e-12)
+    gust = q["wind_gust"]
+    q["wind_gust"] = np.where(active, np.where(first, GUST_START, gust + slow * (deviation - gust)), gust)
+    ex, ey = q["wind_est_x"], q["wind_est_y"]
+    wind_from = np.arctan2(-ey, -ex)
+    tws = np.hypot(ex, ey)
+    # --- desired heading ---
+    target = mode == MODE_TARGET
+    to_x, to_y = q["target_x"] - x, q["target_y"] - y
+    bearing = np.arctan2(to_y, to_x)
+    distance = np.hypot(to_x, to_y)
+    r = wrap(bearing - wind_from)
+    n = len(POLAR_WIND_SPEEDS)
+    speeds = np.asarray(POLAR_WIND_SPEEDS)
+    table = ens.polar_table[ens.setup.design_index]
+    idx = np.clip(np.searchsorted(speeds, tws) - 1, 0, n - 2)
+    frac = np.clip((tws - speeds[idx]) / (speeds[idx + 1] - speeds[idx]), 0.0, 1.0)
+    rows = np.arange(ens.n_boats)
+
+    def at_speed(column):
+        """A per-wind-speed row of the polar table starting at ``column``, at the estimated wind speed."""
+        return table[rows, column + idx] + frac * (table[rows, column + idx + 1] - table[rows, column + idx])
+
+    beat = at_speed(0)
+    run = at_speed(n)
+    lay = np.maximum(at_speed(COURSE_COLUMN), beat)
+    hyst = s[SETTING_INDEX["tack_hysteresis"]]
+    zone = q["zone"]
+    was_shooting = zone == ZONE_SHOOT
+    zone = np.where(was_shooting, ZONE_BEAT, zone)  # a shoot is part of a beat for the zone rules
+    abs_r = np.abs(r)
+    new_zone = np.where(zone == ZONE_BEAT, np.where(abs_r < lay + hyst, ZONE_BEAT, ZONE_DIRECT),
+               np.where(zone == ZONE_RUN, np.where(abs_r > run - hyst, ZONE_RUN, ZONE_DIRECT),
+               np.where(abs_r < lay, ZONE_BEAT, np.where(abs_r > run, ZONE_RUN, ZONE_DIRECT))))
+    near = distance < s[SETTING_INDEX["final_approach"]]
+    new_zone = np.where(near & (new_zone == ZONE_RUN), ZONE_DIRECT, new_zone)
+    heading_side = np.where(wrap(alpha - wind_from) >= 0.0, 1, -1)
+    side = q["tack_side"]
+    entering = (new_zone != zone) & (new_zone != ZONE_DIRECT)
+    side = np.where(target & entering, heading_side, side)
+    angle = np.where(new_zone == ZONE_BEAT, beat, run)
+    may_turn = (t - q["last_tack_time"]) >= s[SETTING_INDEX["min_tack_interval"]]
+    # the target's angle from the wind on the other side: it grows toward the course made good
+    # while beating and shrinks toward D while running; tack or gybe on reaching that layline
+    other = -side * r
+    across = distance * np.sin(other)
+    # headed: the wind has turned toward the bow, away from its slow mean
+    header = side * wrap(wind_from - np.arctan2(-q["wind_mean_y"], -q["wind_mean_x"]))
+    on_layline = np.where(new_zone == ZONE_BEAT, (other >= lay - hyst) | (across >= s[SETTING_INDEX["beat_corridor"]])
+                          | ((header >= s[SETTING_INDEX["header_tack"]]
+                              * np.maximum(1.0, s[SETTING_INDEX["header_full_wind"]] / tws))
+                             & (tws <= s[SETTING_INDEX["header_max_wind"]])),
+                          np.mod(other, 2.0 * math.pi) <= angle + hyst)
+    speed = np.hypot(vx, vy)
+    # a target just to windward, close, on this side: luff up and let the momentum carry the boat
+    # there; once started, the shoot goes on while the target stays on this side and the boat moves
+    may_shoot = target & (new_zone == ZONE_BEAT) & near & (side * r > 0.0)
+    starts = ((distance <= s[SETTING_INDEX["shoot_coast"]] * speed * speed)
+              & (distance * np.cos(r) - q["arrival_radius"] <= s[SETTING_INDEX["shoot_reach"]] * speed * speed))
+    shooting = may_shoot & np.where(was_shooting, speed > SHOOT_END_SPEED, starts)
+    turn = target & (new_zone != ZONE_DIRECT) & may_turn & on_layline & ~entering & ~shooting
+    side = np.where(turn, -side, side)
+    tack = turn & (new_zone == ZONE_BEAT)
+    if s[SETTING_INDEX["wear_instead_of_tack"]] > 0.5:
+        # change tack the long way round, through downwind: this boat stalls head to wind
+        new_heading = wind_from + side * angle
+        q["wearing"] = np.where(tack, np.where(wrap(new_heading - alpha) >= 0.0, -1, 1), q["wearing"])
+    q["tacks"] = q["tacks"] + tack
+    q["gybes"] = q["gybes"] + (turn & (new_zone == ZONE_RUN))
+    q["last_tack_time"] = np.where(turn, t, q["last_tack_time"])
+    q["tack_side"] = np.where(target, np.where(new_zone == ZONE_DIRECT, np.where(r >= 0.0, 1, -1), side), side)
+    q["zone"] = np.where(target, np.where(shooting, ZONE_SHOOT, new_zone), q["zone"])
+    course = np.where(speed > 0.3, np.arctan2(vy, vx), alpha)
+    # steering straight at the target aims the course over ground, not the bow, at it (leeway)
+    direct = bearing + np.clip(wrap(alpha - course), -s[SETTING_INDEX["max_leeway_correction"]],
+                               s[SETTING_INDEX["max_leeway_correction"]])
+    # bank height on a tight reach: point above the bearing by the shortfall from lay + margin
+    shortfall = np.maximum(lay + s[SETTING_INDEX["reach_margin"]] - abs_r, 0.0)
+    direct = direct - np.where(r >= 0.0, 1.0, -1.0) * np.where(near, 0.0, shortfall)
+    # never point higher than the beat angle while steering straight
+    direct_twa = wrap(direct - wind_from)
+    pinned = (new_zone == ZONE_DIRECT) & (np.abs(direct_twa) < beat)
+    direct = np.where(pinned, wind_from + np.where(direct_twa >= 0.0, 1.0, -1.0) * beat, direct)
+    beat_heading = wind_from + side * np.where(shooting, s[SETTING_INDEX["pinch_angle"]], angle)
+    heading = np.where(new_zone == ZONE_DIRECT, direct, beat_heading)
+    # pinch and foot on a beat in steady wind: bear away to build speed, luff up to turn it to windward
+    cycling = (target & (new_zone == ZONE_BEAT) & ~shooting & (q["wearing"] == 0) & ~near
+               & (q["wind_gust"] < s[SETTING_INDEX["pinch_max_gust"]]
+                  * np.minimum(1.0, s[SETTING_INDEX["pinch_wind_light"]] / np.maximum(tws, 1e-9)))
+               & (at_speed(CYCLE_COLUMN) >= 0.5))
+    light, strong = s[SETTING_INDEX["pinch_wind_light"]], s[SETTING_INDEX["pinch_wind_strong"]]
+    f = np.clip((tws - light) / np.maximum(strong - light, PINCH_WIND_SPAN_MIN), 0.0, 1.0)
+
+    def light_to_strong(name):
+        """Setting ``name``'s _light value, moved by f toward its _strong value."""
+        low = s[SETTING_INDEX[name + "_light"]]
+        return low + f * (s[SETTING_INDEX[name + "_strong"]] - low)
+
+    pinch_time, pinch_angle = light_to_strong("pinch_time"), light_to_strong("pinch_angle")
+    foot_time = s[SETTING_INDEX["foot_time"]]
+    restart = ~cycling | (t - q["foot_start_time"] >= foot_time + pinch_time)
+    q["foot_start_time"] = np.where(active & target & restart, t, q["foot_start_time"])
+    pinching = t - q["foot_start_time"] >= foot_time
+    heading = np.where(cycling, wind_from + side * np.where(pinching, pinch_angle, s[SETTING_INDEX["foot_angle"]]),
+                       heading)
+    heading = np.where(target, heading, q["heading_setpoint"])
+    if s[SETTING_INDEX["wear_instead_of_tack"]] > 0.5:
+        # any big turn whose short way crosses head to wind goes round through downwind instead
+        # (the start, a zone change): from rest or slow, this boat stalls in irons
+        short = wrap(heading - alpha)
+        twa_now = wrap(alpha - wind_from)
+        crosses = (twa_now * (twa_now + short) < 0.0) & (np.abs(short) > math.pi / 2)
+        q["wearing"] = np.where(target & active & (q["wearing"] == 0) & crosses, np.where(short >= 0.0, -1, 1),
+                                q["wearing"])
+    # --- rudder: PD on heading ---
+    # feed-forward: a rudder aligned with the flow past the stern (the leeway) makes no yaw moment
+    leeway = np.where(speed > 0.3, wrap(course - alpha), 0.0)
+    err = wrap(heading - alpha)
+    wearing = q["wearing"]
+    # while wearing, the error is measured the long way round in the chosen direction
+    long_way = wearing * np.mod(wearing * (heading - alpha), 2.0 * math.pi)
+    done = (wearing != 0) & (np.abs(err) < WEAR_DONE)
+    q["wearing"] = np.where(done | ~target, 0, wearing)
+    err = np.where(q["wearing"] != 0, long_way, err)
+    rudder = leeway - s[SETTING_INDEX["k_p"]] * err + s[SETTING_INDEX["k_d"]] * alpha_dot
+    q["rudder_cmd"] = np.where(active, np.clip(rudder, -ens.setup.limits.rudder_max, ens.setup.limits.rudder_max),
+                               q["rudder_cmd"])
+    # --- sail: the polar's table at the estimated wind, to leeward, eased for heel ---
+    n_twa = N_TABLE_TWA
+    twa_heading = wrap(alpha - wind_from)
+    u = np.clip(np.abs(twa_heading) / math.radians(TABLE_TWA_STEP_DEG), 0.0, n_twa - 1.0)
+    j = np.minimum(np.floor(u).astype(int), n_twa - 2)
+    g = u - j
+    base = SAIL_COLUMN
+
+    def cell(si, ji):
+        return table[rows, base + si * n_twa + ji]
+
+    lo = cell(idx, j) + g * (cell(idx, j + 1) - cell(idx, j))
+    hi = cell(idx + 1, j) + g * (cell(idx + 1, j + 1) - cell(idx + 1, j))
+    magnitude = lo + frac * (hi - lo)
+    beat_sail = at_speed(2 * n)
+    run_sail = at_speed(3 * n)
+    # pointing as high as the boat goes: trim as on a beat (the max-speed sail sags off to leeward)
+    magnitude = np.where((new_zone == ZONE_BEAT) | pinned, beat_sail,
+                         np.where(new_zone == ZONE_RUN, run_sail, magnitude))
+    # strong wind: wearing downwind of the beam, the sail goes to the centre line (no crash gybe)
+    centre = (wearing != 0) & (np.abs(twa_heading) > math.pi / 2) & (tws >= s[SETTING_INDEX["wear_centre_wind"]])
+    magnitude = np.where(centre, 0.0, magnitude)
+    heel_limit = np.where(cycling, s[SETTING_INDEX["pinch_heel_limit"]], s[SETTING_INDEX["heel_limit"]])
+    magnitude = magnitude + s[SETTING_INDEX["heel_ease"]] * np.maximum(np.abs(beta) - heel_limit, 0.0)
+    magnitude = np.minimum(magnitude, ens.setup.limits.sail_max)
+    sail = np.where(twa_heading >= 0.0, -magnitude, magnitude)
+    q["sail_cmd"] = np.where(active & target, sail, q["sail_cmd"])

@@ -1,0 +1,106 @@
+"""The NumPy engine: the oracle and the performance baseline, vectorized over boats.
+
+It integrates ``physics.derivative`` (the NumPy twin of the dynamics) with RK4 and
+follows the step of ``engine``'s module docstring.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from taichi_sail.control.numpy_autopilot import numpy_autopilot
+from taichi_sail.control.settings import MODE_TARGET, AutopilotSettings
+from taichi_sail.engines.api import (
+    ARRIVED,
+    CAPSIZED,
+    FLOAT_QUANTITIES,
+    INT_QUANTITIES,
+    NONFINITE,
+    RUNNING,
+    Ensemble,
+    EnsembleSetup,
+    start_state,
+)
+from taichi_sail.model.physics import STATE_NAMES, BoatArrays, derivative
+from taichi_sail.model.wind import wind_velocity
+
+
+class NumpyEnsemble(Ensemble):
+    """N boats in NumPy (float64 only)."""
+
+    engine_name = "numpy"
+
+    def __init__(self, setup: EnsembleSetup, settings: AutopilotSettings | None = None,
+                 printed_rudder_sign: bool = False):
+        super().__init__(setup, settings)
+        self.boat = BoatArrays.from_table(setup.boats)
+        init = start_state(self.n_boats)
+        self._y = np.stack([init[n] for n in STATE_NAMES], axis=1)
+        self._q = {n: init[n] for n in FLOAT_QUANTITIES + INT_QUANTITIES if n not in STATE_NAMES}
+        self.printed_rudder_sign = printed_rudder_sign
+        self.precision = "f64"
+
+    _STATE_INDEX = {n: i for i, n in enumerate(STATE_NAMES)}
+
+    def get(self, name: str) -> np.ndarray:
+        if name in self._STATE_INDEX:
+            return self._y[:, self._STATE_INDEX[name]].copy()
+        return self._q[name].copy()
+
+    def set(self, name: str, values) -> None:
+        if name in self._STATE_INDEX:
+            self._y[:, self._STATE_INDEX[name]] = np.broadcast_to(np.asarray(values, dtype=np.float64),
+                                                                  (self.n_boats,))
+        else:
+            dtype = np.int32 if name in INT_QUANTITIES else np.float64
+            self._q[name] = np.broadcast_to(np.asarray(values, dtype=dtype), (self.n_boats,)).copy()
+
+    def _wind(self, t):
+        s = self.setup
+        w = wind_velocity(t, s.omega, s.phase, s.wind[:, 0], s.wind[:, 1], s.wind[:, 2])
+        return w[:, 0], w[:, 1]
+
+    def _slew(self, running):
+        lim = self.setup.limits
+        for name, rate, bound in (("rudder", lim.rudder_rate, lim.rudder_max), ("sail", lim.sail_rate, lim.sail_max)):
+            actual, cmd = self._q[name], self._q[name + "_cmd"]
+            step = np.clip(cmd - actual, -rate * self.dt, rate * self.dt)
+            actual[:] = np.where(running, np.clip(actual + step, -bound, bound), actual)
+
+    def _advance(self, n_steps: int) -> None:
+        dt = self.dt
+        f = derivative
+        for i in range(n_steps):
+            status = self._q["status"]
+            running = status == RUNNING
+            if not running.any():
+                break
+            t = (self.steps_done + i) * dt
+            numpy_autopilot(self, t, running)
+            self._slew(running)
+            rudder, sail, boat, y = self._q["rudder"], self._q["sail"], self.boat, self._y
+            w0, wh, w1 = self._wind(t), self._wind(t + dt / 2.0), self._wind(t + dt)
+            k1 = f(y, rudder, sail, *w0, boat, self.printed_rudder_sign)
+            k2 = f(y + dt / 2.0 * k1, rudder, sail, *wh, boat, self.printed_rudder_sign)
+            k3 = f(y + dt / 2.0 * k2, rudder, sail, *wh, boat, self.printed_rudder_sign)
+            k4 = f(y + dt * k3, rudder, sail, *w1, boat, self.printed_rudder_sign)
+            with np.errstate(all="ignore"):
+                new = y + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            finite = np.isfinite(new).all(axis=1)
+            bad = running & ~finite
+            ok = running & finite
+            q = self._q
+            q["path_length"] = np.where(ok, q["path_length"] + np.hypot(new[:, 0] - y[:, 0], new[:, 1] - y[:, 1]),
+                                        q["path_length"])
+            self._y[ok] = new[ok]
+            q["max_heel"] = np.where(ok, np.maximum(q["max_heel"], np.abs(self._y[:, 6])), q["max_heel"])
+            capsized = ok & (np.abs(self._y[:, 6]) >= math.pi / 2.0)
+            arrived = (ok & ~capsized & (q["mode"] == MODE_TARGET)
+                       & (np.hypot(q["target_x"] - self._y[:, 0], q["target_y"] - self._y[:, 1])
+                          <= q["arrival_radius"]))
+            status[bad] = NONFINITE
+            status[capsized] = CAPSIZED
+            status[arrived] = ARRIVED
+            q["stop_time"][bad | capsized | arrived] = t + dt

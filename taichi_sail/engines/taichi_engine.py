@@ -1,0 +1,588 @@
+"""The Taichi engine: one kernel launch advances N boats by K RK4 steps.
+
+Boats are the outermost (parallel) loop and the K substeps run inside it, each boat in
+registers. Dynamics are ``ti.func``s written per boat from the seed (section 5) and
+``docs/model.md``; ``physics.py`` is the independent NumPy twin they are tested against.
+
+Arrays are Taichi ndarrays, one per quantity, so the kernel is compiled once per
+precision and reused by every ensemble (the bridge and browser app make many of size 1).
+
+The wind (section 3.2) is evaluated exactly but cheaply: at the start of a launch, and
+every ``WIND_RESYNC`` steps, sin and cos of each of the 32 phases are computed directly;
+in between they are advanced by rotation through omega*dt/2 (sines of t + dt/2 and t + dt
+from those of t), which is exact up to rounding (tests/test_wind.py bounds the difference
+to direct evaluation over 1e5 steps).
+"""
+
+
+
+import math
+
+import numpy as np
+
+from taichi_sail.control.settings import (
+    AUTOPILOT_FLOATS,
+    AUTOPILOT_INTS,
+    COURSE_COLUMN,
+    CYCLE_COLUMN,
+    GUST_START,
+    N_TABLE_TWA,
+    PINCH_WIND_SPAN_MIN,
+    POLAR_WIND_SPEEDS,
+    SAIL_COLUMN,
+    SETTING_INDEX,
+    SHOOT_END_SPEED,
+    TABLE_TWA_STEP_DEG,
+    WEAR_DONE,
+    AutopilotSettings,
+)
+from taichi_sail.engines import runtime
+from taichi_sail.engines.api import FLOAT_QUANTITIES, INT_QUANTITIES, Ensemble, EnsembleSetup, start_state
+from taichi_sail.model.physics import BOAT_COLUMNS, STATE_NAMES
+
+WIND_RESYNC = 64
+"""Steps between direct evaluations of the wind sines (bounds rounding drift)."""
+
+_COL = {name: i for i, name in enumerate(BOAT_COLUMNS)}
+_kernels: dict = {}
+
+
+def _build_kernels():
+    """Compile-once kernel set for the current Taichi runtime (keyed by its generation)."""
+    import taichi as ti
+
+    from taichi_sail.model.constants import GRAVITY, RHO_AIR, RHO_WATER
+
+    vec2 = ti.math.vec2
+    vec16 = ti.types.vector(16, float)
+    PI = math.pi
+    F2_ZERO = 0.0366  # 1/0.0366^2 = 746.5 > 745.2, where exp underflows past the least subnormal
+    SQRT8 = math.sqrt(8.0)
+    nd1 = ti.types.ndarray(dtype=float, ndim=1)
+    nd2 = ti.types.ndarray(dtype=float, ndim=2)
+    nd3 = ti.types.ndarray(dtype=float, ndim=3)
+    ndi = ti.types.ndarray(dtype=ti.i32, ndim=1)
+    C = _COL
+
+    @ti.func
+    def rot(v, phi):
+        """v R(phi) for a row vector v."""
+        c, s = ti.cos(phi), ti.sin(phi)
+        return vec2(v[0] * c - v[1] * s, v[0] * s + v[1] * c)
+
+    @ti.func
+    def softplus(u):
+        return ti.max(u, 0.0) + ti.log(1.0 + ti.exp(-ti.abs(u)))
+
+    @ti.func
+    def f1(phi):
+        q = phi * (phi - PI) / (phi - 25.0 * PI / 24.0)
+        return q * q * q * q * q / 25.0
+
+    @ti.func
+    def f2(x):
+        r = 0.0
+        # below F2_ZERO, exp(-1/x^2) underflows to exactly 0 in f64 (and in f32): skip it
+        if x > F2_ZERO:
+            r = 2.0e4 * ti.exp(-1.0 / (x * x) - 12.0 * x)
+        return r
+
+    @ti.func
+    def quad_drag(u):
+        return ti.abs(u) * u
+
+    @ti.func
+    def rotc(v, c, s):
+        """v R(phi) given c = cos(phi), s = sin(phi)."""
+        return vec2(v[0] * c - v[1] * s, v[0] * s + v[1] * c)
+
+    @ti.func
+    def derivative(i, boat: ti.template(), s, cg, sg, cd, sd, wind):
+        """d/dt of s = [x, y, vx, vy, alpha, alpha_dot, beta, beta_dot] (ti.Vector 8), with the
+        rudder and sail given by their cosines and sines (cg, sg, cd, sd: held through a step).
+
+        cos and sin of alpha and beta are taken once per evaluation; every rotation of
+        section 5 is built from them (angle sums by the addition formulas)."""
+        L = boat[i, C["length"]]
+        v = vec2(s[2], s[3])
+        alpha, alpha_dot, beta, beta_dot = s[4], s[5], s[6], s[7]
+        ca, sa = ti.cos(alpha), ti.sin(alpha)
+        cb, sb = ti.cos(beta), ti.sin(beta)
+        # relative velocities
+        v_wh = rotc(wind - v, ca, -sa)
+        v_ws = rotc(vec2(v_wh[0], v_wh[1] - boat[i, C["sail_lever"]] * beta_dot), cd, -sd)
+        v_rh = rotc(-v, ca, -sa)
+        v_rk_y = v_rh[1] + beta_dot * boat[i, C["keel_lever"]]
+        v_rr = rotc(vec2(v_rh[0], v_rh[1] + beta_dot * boat[i, C["rudder_lever"]] + alpha_dot * L / 2.0), cg, -sg)
+        # sail lift and drag: both scale with |v_WS|^2 (v_WS/|v_WS|)_y cos(beta) = |v_WS| v_WS,y cos(beta)
+        ws_norm = v_ws.norm()
+        side = ws_norm * v_ws[1] * cb * boat[i, C["sail_area"]]
+        lift = vec2(0.0, 0.0)
+        if ws_norm > 0.0:
+            mag = ti.abs(RHO_AIR / 2.0 * side * f1(ti.abs(ti.atan2(v_ws[1], v_ws[0]))))
+            # direction [1 0] R(delta + alpha + pi/2 sgn(v_WS,y))
+            sgn = ti.math.sign(v_ws[1])
+            c_da = cd * ca - sd * sa
+            s_da = sd * ca + cd * sa
+            lift = mag * vec2(-sgn * s_da, sgn * c_da)
+        sail_drag = vec2(0.0, 0.0)
+        w_norm = wind.norm()
+        if w_norm > 0.0:
+            sail_drag = ti.abs(RHO_AIR * side) * (wind / w_norm)
+        H = boat[i, C["height"]]
+        upper = rotc(RHO_AIR / 2.0 * vec2(quad_drag(v_wh[0]) * boat[i, C["width"]] * H * 0.1,
+                                          quad_drag(v_wh[1]) * L * H), ca, sa)
+        D_H = boat[i, C["hull_depth"]]
+        lower = rotc(RHO_WATER / 2.0 * vec2(
+            quad_drag(v_rh[0]) * boat[i, C["width"]] * D_H * 0.1 * (1.0 + f2(ti.abs(v_rh[0]) / L)),
+            quad_drag(v_rh[1]) * L * D_H * (1.0 + f2(ti.abs(v_rh[1]) / L))), ca, sa)
+        keel = rotc(vec2(0.0, RHO_WATER * quad_drag(v_rk_y) * boat[i, C["keel_area"]]), ca, sa)
+        rudder_f = rotc(vec2(0.0, RHO_WATER * quad_drag(v_rr[1]) * boat[i, C["rudder_area"]]),
+                        cg * ca - sg * sa, sg * ca + cg * sa)
+        acc = (lift + sail_drag + upper + lower + keel + rudder_f) / boat[i, C["mass"]]
+        # yaw: rudder at the stern (D6), damping opposes rotation (D7)
+        yaw_m = (-L / 2.0 * rotc(rudder_f, ca, -sa)[1]
+                 - alpha_dot * ti.abs(alpha_dot) * boat[i, C["keel_area"]] * RHO_WATER / 4.0)
+        heel = (boat[i, C["sail_lever"]] * (lift + sail_drag)
+                - boat[i, C["keel_lever"]] * keel - boat[i, C["rudder_lever"]] * rudder_f)
+        roll_m = (rotc(heel, ca, -sa)[1] - boat[i, C["ballast_mass"]] * GRAVITY
+                  * (D_H + boat[i, C["keel_depth"]]) * sb)
+        return ti.Vector([s[2], s[3], acc[0], acc[1], alpha_dot, yaw_m / boat[i, C["yaw_inertia"]],
+                          beta_dot, roll_m / boat[i, C["roll_inertia"]]])
+
+    @ti.func
+    def wind_from_sums(i, wind_par: ti.template(), sum_speed, sum_dir):
+        speed = softplus(wind_par[i, 0] + wind_par[i, 1] / SQRT8 * sum_speed)
+        direction = softplus(PI + wind_par[i, 2] / SQRT8 * sum_dir)
+        return speed * vec2(ti.cos(direction), ti.sin(direction))
+
+    @ti.func
+    def load_phases(i, f, t, omega: ti.template(), phase: ti.template()):
+        s = vec16(0.0)
+        c = vec16(0.0)
+        for k in ti.static(range(16)):
+            a = omega[i, f, k] * t + phase[i, f, k]
+            s[k] = ti.sin(a)
+            c[k] = ti.cos(a)
+        return s, c
+
+    @ti.func
+    def half_step_rotors(i, f, dt, omega: ti.template()):
+        cs = vec16(0.0)
+        sn = vec16(0.0)
+        for k in ti.static(range(16)):
+            cs[k] = ti.cos(omega[i, f, k] * dt / 2.0)
+            sn[k] = ti.sin(omega[i, f, k] * dt / 2.0)
+        return cs, sn
+
+    @ti.func
+    def rotate_phases(s, c, cs, sn):
+        """sin/cos of (a + b) from those of a and of b, elementwise."""
+        return s * cs + c * sn, c * cs - s * sn
+
+    # --- autopilot (see taichi_sail/autopilot.py for the algorithm; this is its kernel form) ---
+    NW = len(POLAR_WIND_SPEEDS)
+    W0 = POLAR_WIND_SPEEDS[0]
+    WSTEP = POLAR_WIND_SPEEDS[1] - POLAR_WIND_SPEEDS[0]
+    S = SETTING_INDEX
+    NA = N_TABLE_TWA
+    SAIL_COL = SAIL_COLUMN
+    COURSE_COL = COURSE_COLUMN
+    CYCLE_COL = CYCLE_COLUMN
+    WEAR_END = WEAR_DONE
+    TWA_STEP = math.radians(TABLE_TWA_STEP_DEG)
+
+    @ti.func
+    def wrap(a):
+        return a - 2.0 * PI * ti.floor((a + PI) / (2.0 * PI))
+
+    @ti.func
+    def polar_angle(d, table: ti.template(), column0, tws):
+        """Linear interpolation of a tabulated angle over the evenly spaced POLAR_WIND_SPEEDS."""
+        u = ti.min(ti.max((tws - W0) / WSTEP, 0.0), NW - 1.0)
+        j = ti.min(ti.cast(ti.floor(u), ti.i32), NW - 2)
+        f = u - j
+        return table[d, column0 + j] + f * (table[d, column0 + j + 1] - table[d, column0 + j])
+
+    @ti.func
+    def table_sail(d, table: ti.template(), tws, twa_abs):
+        """Bilinear read of the sail table at (wind speed, |true wind angle|)."""
+        u = ti.min(ti.max((tws - W0) / WSTEP, 0.0), NW - 1.0)
+        j = ti.min(ti.cast(ti.floor(u), ti.i32), NW - 2)
+        f = u - j
+        v = ti.min(ti.max(twa_abs / TWA_STEP, 0.0), NA - 1.0)
+        k = ti.min(ti.cast(ti.floor(v), ti.i32), NA - 2)
+        g = v - k
+        c0 = SAIL_COL + j * NA + k
+        c1 = c0 + NA
+        lo = table[d, c0] + g * (table[d, c0 + 1] - table[d, c0])
+        hi = table[d, c1] + g * (table[d, c1 + 1] - table[d, c1])
+        return lo + f * (hi - lo)
+
+    @ti.kernel
+    def advance(n_steps: ti.i32, step0: ti.i32, dt: float,
+                x: nd1, y: nd1, vx: nd1, vy: nd1, alpha: nd1, alpha_dot: nd1, beta: nd1, beta_dot: nd1,
+                rudder: nd1, sail: nd1, rudder_cmd: nd1, sail_cmd: nd1,
+                status: ndi, stop_time: nd1,
+                mode: ndi, tack_side: ndi, tacks: ndi, gybes: ndi, zone: ndi, wearing: ndi,
+                target_x: nd1, target_y: nd1, arrival_radius: nd1, heading_setpoint: nd1, last_tack_time: nd1,
+                wind_est_x: nd1, wind_est_y: nd1, wind_mean_x: nd1, wind_mean_y: nd1,
+                path_length: nd1, max_heel: nd1, foot_start_time: nd1, wind_gust: nd1,
+                boat: nd2, wind_par: nd2, omega: nd3, phase: nd3, limits: nd1,
+                settings: nd1, polar: nd2, design: ndi):
+        for i in range(x.shape[0]):
+            if status[i] == 0:
+                s = ti.Vector([x[i], y[i], vx[i], vy[i], alpha[i], alpha_dot[i], beta[i], beta_dot[i]])
+                gam, dlt = rudder[i], sail[i]
+                gam_cmd, dlt_cmd = rudder_cmd[i], sail_cmd[i]
+                m = mode[i]
+                side, n_tacks, n_gybes, zn, wear = tack_side[i], tacks[i], gybes[i], zone[i], wearing[i]
+                last_turn = last_tack_time[i]
+                est = vec2(wind_est_x[i], wind_est_y[i])
+                mean_wind = vec2(wind_mean_x[i], wind_mean_y[i])
+                tgt = vec2(target_x[i], target_y[i])
+                path, heel_max = path_length[i], max_heel[i]
+                foot_start, gust = foot_start_time[i], wind_gust[i]
+                d = design[i]
+                gain = ti.min(1.0, dt / settings[S["wind_time_constant"]])
+                slow = ti.min(1.0, dt / settings[S["mean_wind_time_constant"]])
+                cs0, sn0 = half_step_rotors(i, 0, dt, omega)
+                cs1, sn1 = half_step_rotors(i, 1, dt, omega)
+                t0 = step0 * dt
+                s0, c0 = load_phases(i, 0, t0, omega, phase)
+                s1, c1 = load_phases(i, 1, t0, omega, phase)
+                n = 0
+                while n < n_steps:
+                    t = (step0 + n) * dt
+                    if n > 0 and n % WIND_RESYNC == 0:
+                        s0, c0 = load_phases(i, 0, t, omega, phase)
+                        s1, c1 = load_phases(i, 1, t, omega, phase)
+                    w0 = wind_from_sums(i, wind_par, s0.sum(), s1.sum())
+                    if m != 0:
+                        # instruments: masthead apparent wind (hull frame), then the wind triangle
+                        vel = vec2(s[2], s[3])
+                        aw = rot(w0 - vel, -s[4])
+                        aw[1] -= boat[i, C["masthead_height"]] * s[7]
+                        tw = rot(aw, s[4]) + vel
+                        if est[0] == 0.0 and est[1] == 0.0:  # no estimate yet
+                            est = tw
+                            mean_wind = tw
+                            gust = GUST_START
+                        else:
+                            est += gain * (tw - est)
+                            mean_wind += slow * (tw - mean_wind)
+                            gust += slow * ((est - mean_wind).norm() / mean_wind.norm() - gust)
+                        heading = heading_setpoint[i]
+                        if m == 2:
+                            wind_from = ti.atan2(-est[1], -est[0])
+                            tws = est.norm()
+                            to_target = tgt - vec2(s[0], s[1])
+                            dist = to_target.norm()
+                            bearing = ti.atan2(to_target[1], to_target[0])
+                            r = wrap(bearing - wind_from)
+                            beat = polar_angle(d, polar, 0, tws)
+                            run = polar_angle(d, polar, NW, tws)
+                            hyst = settings[S["tack_hysteresis"]]
+                            new_zone = 0
+                            was_shooting = zn == 3
+                            if was_shooting:
+                                zn = 1  # a shoot is part of a beat for the zone rules
+                            lay = ti.max(polar_angle(d, polar, COURSE_COL, tws), beat)
+                            if zn == 1:
+                                new_zone = 1 if ti.abs(r) < lay + hyst else 0
+                            elif zn == 2:
+                                new_zone = 2 if ti.abs(r) > run - hyst else 0
+                            else:
+                                if ti.abs(r) < lay:
+                                    new_zone = 1
+                                elif ti.abs(r) > run:
+                                    new_zone = 2
+                            if new_zone == 2 and dist < settings[S["final_approach"]]:
+                                new_zone = 0  # close to the target: straight at it
+                            entering = new_zone != zn and new_zone != 0
+                            if entering:
+                                side = 1 if wrap(s[4] - wind_from) >= 0.0 else -1
+                            angle = beat if new_zone == 1 else run
+                            other = -side * r
+                            on_layline = False
+                            if new_zone == 1:
+                                # headed: the wind has turned toward the bow, away from its slow mean
+                                header = side * wrap(wind_from - ti.atan2(-mean_wind[1], -mean_wind[0]))
+                                on_layline = (other >= lay - hyst
+                                              or dist * ti.sin(other) >= settings[S["beat_corridor"]]
+                                              or (header >= settings[S["header_tack"]]
+                                                  * ti.max(1.0, settings[S["header_full_wind"]] / tws)
+                                                  and tws <= settings[S["header_max_wind"]]))
+                            elif new_zone == 2:
+                                if other < 0.0:
+                                    other += 2.0 * PI
+                                on_layline = other <= angle + hyst
+                            speed = vel.norm()
+                            shooting = 0
+                            if new_zone == 1 and dist < settings[S["final_approach"]] and side * r > 0.0:
+                                # luff up and let the momentum carry the boat there (autopilot.numpy_autopilot)
+                                if was_shooting:
+                                    shooting = 1 if speed > SHOOT_END_SPEED else 0
+                                elif (dist <= settings[S["shoot_coast"]] * speed * speed
+                                      and dist * ti.cos(r) - arrival_radius[i]
+                                      <= settings[S["shoot_reach"]] * speed * speed):
+                                    shooting = 1
+                            if (new_zone != 0 and not entering and t - last_turn >= settings[S["min_tack_interval"]]
+                                    and on_layline and shooting == 0):
+                                side = -side
+                                last_turn = t
+                                if new_zone == 1:
+                                    n_tacks += 1
+                                    if settings[S["wear_instead_of_tack"]] > 0.5:
+                                        wear = -1 if wrap(wind_from + side * angle - s[4]) >= 0.0 else 1
+                                else:
+                                    n_gybes += 1
+                            pinned = 0
+                            if new_zone == 0:
+                                side = 1 if r >= 0.0 else -1
+                                course = s[4]
+                                if speed > 0.3:
+                                    course = ti.atan2(vel[1], vel[0])
+                                lim = settings[S["max_leeway_correction"]]
+                                heading = bearing + ti.min(ti.max(wrap(s[4] - course), -lim), lim)
+                                if dist >= settings[S["final_approach"]]:
+                                    # bank height on a tight reach (autopilot.AutopilotSettings.reach_margin)
+                                    short_by = ti.max(lay + settings[S["reach_margin"]] - ti.abs(r), 0.0)
+                                    heading -= (1.0 if r >= 0.0 else -1.0) * short_by
+                                twa = wrap(heading - wind_from)
+                                if ti.abs(twa) < beat:
+                                    heading = wind_from + (1.0 if twa >= 0.0 else -1.0) * beat
+                                    pinned = 1
+                            elif shooting == 1:
+                                heading = wind_from + side * settings[S["pinch_angle"]]
+                            else:
+                                heading = wind_from + side * angle
+                            cycling = (new_zone == 1 and shooting == 0 and wear == 0
+                                       and dist >= settings[S["final_approach"]]
+                                       and gust < settings[S["pinch_max_gust"]]
+                                       * ti.min(1.0, settings[S["pinch_wind_light"]] / tws)
+                                       and polar_angle(d, polar, CYCLE_COL, tws) >= 0.5)
+                            if cycling:
+                                # pinch and foot in steady wind (autopilot.AutopilotSettings.foot_angle)
+                                light, strong = settings[S["pinch_wind_light"]], settings[S["pinch_wind_strong"]]
+                                span = ti.max(strong - light, PINCH_WIND_SPAN_MIN)
+                                f = ti.min(ti.max((tws - light) / span, 0.0), 1.0)
+                                t_light = settings[S["pinch_time_light"]]
+                                pinch_time = t_light + f * (settings[S["pinch_time_strong"]] - t_light)
+                                cycle_phase = t - foot_start
+                                if cycle_phase >= settings[S["foot_time"]] + pinch_time:
+                                    foot_start = t
+                                    cycle_phase = 0.0
+                                if cycle_phase >= settings[S["foot_time"]]:
+                                    a_light = settings[S["pinch_angle_light"]]
+                                    heading = wind_from + side * (a_light + f * (settings[S["pinch_angle_strong"]]
+                                                                                 - a_light))
+                                else:
+                                    heading = wind_from + side * settings[S["foot_angle"]]
+                            else:
+                                foot_start = t
+                            zn = 3 if shooting == 1 else new_zone
+                            if wear == 0 and settings[S["wear_instead_of_tack"]] > 0.5:
+                                # a big turn whose short way crosses head to wind goes round through downwind
+                                short = wrap(heading - s[4])
+                                twa_now = wrap(s[4] - wind_from)
+                                if twa_now * (twa_now + short) < 0.0 and ti.abs(short) > PI / 2.0:
+                                    wear = -1 if short >= 0.0 else 1
+                            twa_h = wrap(s[4] - wind_from)
+                            mag = table_sail(d, polar, tws, ti.abs(twa_h))
+                            if new_zone == 1 or pinned == 1:
+                                mag = polar_angle(d, polar, 2 * NW, tws)
+                            elif new_zone == 2:
+                                mag = polar_angle(d, polar, 3 * NW, tws)
+                            if wear != 0 and ti.abs(twa_h) > PI / 2.0 and tws >= settings[S["wear_centre_wind"]]:
+                                mag = 0.0  # strong wind: the sail crosses dead downwind on the centre line
+                            heel_limit = settings[S["pinch_heel_limit"]] if cycling else settings[S["heel_limit"]]
+                            mag += settings[S["heel_ease"]] * ti.max(ti.abs(s[6]) - heel_limit, 0.0)
+                            mag = ti.min(mag, limits[1])
+                            dlt_cmd = -mag if twa_h >= 0.0 else mag
+                        leeway = 0.0
+                        if vel.norm() > 0.3:
+                            leeway = wrap(ti.atan2(vel[1], vel[0]) - s[4])
+                        err = wrap(heading - s[4])
+                        if wear != 0:
+                            if ti.abs(err) < WEAR_END or m != 2:
+                                wear = 0
+                            else:
+                                # the long way round, in the chosen direction
+                                e = wear * (heading - s[4])
+                                err = wear * (e - 2.0 * PI * ti.floor(e / (2.0 * PI)))
+                        gam_cmd = leeway - settings[S["k_p"]] * err + settings[S["k_d"]] * s[5]
+                        gam_cmd = ti.min(ti.max(gam_cmd, -limits[0]), limits[0])
+                    # actuators slew toward their commands, then hold through the step
+                    gam += ti.min(ti.max(gam_cmd - gam, -limits[2] * dt), limits[2] * dt)
+                    gam = ti.min(ti.max(gam, -limits[0]), limits[0])
+                    dlt += ti.min(ti.max(dlt_cmd - dlt, -limits[3] * dt), limits[3] * dt)
+                    dlt = ti.min(ti.max(dlt, -limits[1]), limits[1])
+                    # wind at t + dt/2, t + dt
+                    hs0, hc0 = rotate_phases(s0, c0, cs0, sn0)
+                    hs1, hc1 = rotate_phases(s1, c1, cs1, sn1)
+                    wh = wind_from_sums(i, wind_par, hs0.sum(), hs1.sum())
+                    s0, c0 = rotate_phases(hs0, hc0, cs0, sn0)
+                    s1, c1 = rotate_phases(hs1, hc1, cs1, sn1)
+                    w1 = wind_from_sums(i, wind_par, s0.sum(), s1.sum())
+                    cg, sg, cd, sd = ti.cos(gam), ti.sin(gam), ti.cos(dlt), ti.sin(dlt)
+                    k1 = derivative(i, boat, s, cg, sg, cd, sd, w0)
+                    k2 = derivative(i, boat, s + dt / 2.0 * k1, cg, sg, cd, sd, wh)
+                    k3 = derivative(i, boat, s + dt / 2.0 * k2, cg, sg, cd, sd, wh)
+                    k4 = derivative(i, boat, s + dt * k3, cg, sg, cd, sd, w1)
+                    new = s + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+                    finite = 1
+                    for q in ti.static(range(8)):
+                        if not (new[q] - new[q] == 0.0):  # NaN and inf give NaN (fast_math is off)
+                            finite = 0
+                    n += 1
+                    if finite == 0:
+                        status[i] = 3
+                        stop_time[i] = t + dt
+                        break
+                    path += ti.sqrt((new[0] - s[0]) ** 2 + (new[1] - s[1]) ** 2)
+                    s = new
+                    heel_max = ti.max(heel_max, ti.abs(s[6]))
+                    if ti.abs(s[6]) >= PI / 2.0:
+                        status[i] = 2
+                        stop_time[i] = t + dt
+                        break
+                    if m == 2 and (tgt - vec2(s[0], s[1])).norm() <= arrival_radius[i]:
+                        status[i] = 1
+                        stop_time[i] = t + dt
+                        break
+                x[i], y[i], vx[i], vy[i] = s[0], s[1], s[2], s[3]
+                alpha[i], alpha_dot[i], beta[i], beta_dot[i] = s[4], s[5], s[6], s[7]
+                rudder[i], sail[i] = gam, dlt
+                rudder_cmd[i], sail_cmd[i] = gam_cmd, dlt_cmd
+                tack_side[i], tacks[i], gybes[i], zone[i], wearing[i] = side, n_tacks, n_gybes, zn, wear
+                last_tack_time[i] = last_turn
+                wind_est_x[i], wind_est_y[i] = est[0], est[1]
+                wind_mean_x[i], wind_mean_y[i] = mean_wind[0], mean_wind[1]
+                path_length[i], max_heel[i] = path, heel_max
+                foot_start_time[i], wind_gust[i] = foot_start, gust
+
+    @ti.kernel
+    def wind_series(n_steps: ti.i32, dt: float, boat_index: ti.i32, wind_par: nd2, omega: nd3, phase: nd3,
+                    out: nd2):
+        """The kernel's wind (recurrence) at t = 0, dt/2, dt, ... for one boat: out (2 n + 1, 2)."""
+        for _ in range(1):
+            i = boat_index
+            cs0, sn0 = half_step_rotors(i, 0, dt, omega)
+            cs1, sn1 = half_step_rotors(i, 1, dt, omega)
+            s0, c0 = load_phases(i, 0, 0.0, omega, phase)
+            s1, c1 = load_phases(i, 1, 0.0, omega, phase)
+            for n in range(n_steps):
+                if n > 0 and n % WIND_RESYNC == 0:
+                    s0, c0 = load_phases(i, 0, n * dt, omega, phase)
+                    s1, c1 = load_phases(i, 1, n * dt, omega, phase)
+                w = wind_from_sums(i, wind_par, s0.sum(), s1.sum())
+                out[2 * n, 0], out[2 * n, 1] = w[0], w[1]
+                hs0, hc0 = rotate_phases(s0, c0, cs0, sn0)
+                hs1, hc1 = rotate_phases(s1, c1, cs1, sn1)
+                w = wind_from_sums(i, wind_par, hs0.sum(), hs1.sum())
+                out[2 * n + 1, 0], out[2 * n + 1, 1] = w[0], w[1]
+                s0, c0 = rotate_phases(hs0, hc0, cs0, sn0)
+                s1, c1 = rotate_phases(hs1, hc1, cs1, sn1)
+            w = wind_from_sums(i, wind_par, s0.sum(), s1.sum())
+            out[2 * n_steps, 0], out[2 * n_steps, 1] = w[0], w[1]
+
+    return {"advance": advance, "wind_series": wind_series, "derivative": derivative,
+            "rot": rot, "vec2": vec2}
+
+
+def kernels() -> dict:
+    """The kernel set of the current runtime, built on first use."""
+    if runtime.current() is None:
+        raise RuntimeError("Taichi is not initialised: call taichi_sail.engines.runtime.init(arch, precision) first")
+    key = runtime.generation
+    if key not in _kernels:
+        _kernels.clear()
+        _kernels[key] = _build_kernels()
+    return _kernels[key]
+
+
+class TaichiEnsemble(Ensemble):
+    """N boats on the Taichi runtime initialised by ``runtime.init`` (arch and precision)."""
+
+    engine_name = "taichi"
+
+    def __init__(self, setup: EnsembleSetup, settings: AutopilotSettings | None = None):
+        import taichi as ti
+
+        super().__init__(setup, settings)
+        settings = runtime.current()
+        if settings is None:
+            settings = runtime.init()
+        self.generation = runtime.generation
+        self.precision = settings["precision"]
+        self.arch = settings["arch"]
+        self.real = np.float64 if self.precision == "f64" else np.float32
+        fp = ti.f64 if self.precision == "f64" else ti.f32
+        n = self.n_boats
+        init = start_state(n)
+        self._arrays = {}
+        for name in FLOAT_QUANTITIES:
+            self._arrays[name] = ti.ndarray(fp, shape=n)
+            self._arrays[name].from_numpy(init[name].astype(self.real))
+        for name in INT_QUANTITIES:
+            self._arrays[name] = ti.ndarray(ti.i32, shape=n)
+            self._arrays[name].from_numpy(init[name].astype(np.int32))
+        self._params = {}
+        for name, value in (("boat", setup.boats), ("wind_par", setup.wind), ("omega", setup.omega),
+                            ("phase", setup.phase), ("limits", setup.limits.as_array())):
+            self._params[name] = self._upload(value)
+        self._design_index = ti.ndarray(ti.i32, shape=n)
+        self._design_index.from_numpy(setup.design_index.astype(np.int32))
+        self._upload_autopilot_tables()
+
+    def _upload(self, value: np.ndarray):
+        import taichi as ti
+
+        fp = ti.f64 if self.precision == "f64" else ti.f32
+        arr = ti.ndarray(fp, shape=value.shape)
+        arr.from_numpy(np.ascontiguousarray(value, dtype=self.real))
+        return arr
+
+    def _upload_autopilot_tables(self) -> None:
+        self._params["settings"] = self._upload(self.settings_array)
+        self._params["polar"] = self._upload(self.polar_table)
+
+    def _check_alive(self):
+        if self.generation != runtime.generation:
+            raise RuntimeError("this ensemble belongs to a Taichi runtime that was reset; build a new one")
+
+    def get(self, name: str) -> np.ndarray:
+        self._check_alive()
+        return self._arrays[name].to_numpy()
+
+    def set(self, name: str, values) -> None:
+        self._check_alive()
+        dtype = np.int32 if name in INT_QUANTITIES else self.real
+        values = np.broadcast_to(np.asarray(values, dtype=dtype), (self.n_boats,))
+        self._arrays[name].from_numpy(np.ascontiguousarray(values))
+
+    def _advance(self, n_steps: int) -> None:
+        self._check_alive()
+        a, p = self._arrays, self._params
+        kernels()["advance"](n_steps, self.steps_done, self.dt,
+                             *(a[n] for n in STATE_NAMES), a["rudder"], a["sail"], a["rudder_cmd"], a["sail_cmd"],
+                             a["status"], a["stop_time"],
+                             *(a[n] for n in AUTOPILOT_INTS + AUTOPILOT_FLOATS),  # the kernel's argument order
+                             p["boat"], p["wind_par"], p["omega"], p["phase"], p["limits"],
+                             p["settings"], p["polar"], self._design_index)
+
+    def sync(self) -> None:
+        import taichi as ti
+
+        ti.sync()
+
+    def kernel_wind_series(self, n_steps: int, boat_index: int = 0) -> np.ndarray:
+        """The wind as the kernel computes it at t = 0, dt/2, ..., n dt for one boat, (2n+1, 2)."""
+        import taichi as ti
+
+        fp = ti.f64 if self.precision == "f64" else ti.f32
+        out = ti.ndarray(fp, shape=(2 * n_steps + 1, 2))
+        p = self._params
+        kernels()["wind_series"](n_steps, self.dt, boat_index, p["wind_par"], p["omega"], p["phase"], out)
+        return out.to_numpy()
