@@ -264,3 +264,33 @@ def test_wrappers_record_statistics_and_normalize_observations():
     for _ in range(5):
         obs, reward, term, trunc, info = vec.step(steer(obs))
     assert info["_episode"].all() and np.all(info["episode"]["l"] == 5)
+
+
+def test_reset_mask_restarts_only_the_chosen_sub_environments():
+    env = SailboatVectorEnv(num_envs=3)
+    obs, _ = env.reset(seed=1)
+    for _ in range(4):
+        obs, *_ = env.step(steer(obs))
+    moved = obs.copy()
+    obs, info = env.reset(options={"reset_mask": np.array([False, True, False])})
+    np.testing.assert_array_equal(obs[[0, 2]], moved[[0, 2]])
+    assert info["episode_time_s"].tolist() == [0.8, 0.0, 0.8]
+    with pytest.raises(ParameterError, match="reset_mask"):
+        env.reset(options={"reset_mask": [1, 0, 1]})
+
+
+def test_an_absent_arch_is_refused_and_the_runtime_kept():
+    from taichi_sail.engines import runtime
+    from taichi_sail.errors import ArchUnavailableError
+
+    env = SailboatEnv()
+    env.reset(seed=0)
+    generation = runtime.generation
+    try:
+        SailboatEnv(arch="cuda")
+    except ArchUnavailableError as e:
+        assert "cuda" in str(e)
+    else:
+        pytest.skip("this machine has CUDA")
+    assert runtime.generation == generation
+    env.step(np.zeros(2, np.float32))  # the earlier env still runs

@@ -84,9 +84,27 @@ def test_restart_refuses_bad_input_and_changes_nothing(engine):
     before = e.snapshot()
     for kwargs in ({"boats": [3]}, {"boats": [1, 1]}, {"boats": [0.5]},
                    {"boats": [0], "randoms": np.zeros((1, 2, 2, 16))},
-                   {"boats": [0, 1], "wind": [WindParams()]}, {"boats": [0], "designs": ["big"]}):
+                   {"boats": [0, 1], "wind": [WindParams()]}, {"boats": [0], "designs": ["big"]},
+                   {"boats": [0], "randoms": draw_randoms(1, 1), "wind": [WindParams()] * 2}):
         with pytest.raises(ParameterError):
             e.restart(**kwargs)
     after = e.snapshot()
     for k in before:
         np.testing.assert_array_equal(before[k], after[k], err_msg=k)
+    np.testing.assert_array_equal(e.setup.omega, EnsembleSetup.build(3, seed=5).omega)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_stop_ends_boats_at_their_own_time(engine):
+    e = engine(EnsembleSetup.build(3, seed=2))
+    e.advance(10)
+    e.restart([2])
+    e.advance(5)
+    e.stop(np.array([0, 2]))
+    x = e.get("x")
+    e.advance(5)
+    assert e.get("status").tolist() == [ARRIVED, RUNNING, ARRIVED]
+    np.testing.assert_allclose(e.get("stop_time")[[0, 2]], [0.3, 0.1])
+    assert e.get("x")[0] == x[0] and e.get("x")[1] != x[1]
+    with pytest.raises(ParameterError, match="status"):
+        e.stop([1], RUNNING)

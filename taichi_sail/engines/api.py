@@ -352,23 +352,24 @@ class Ensemble:
         m = index.size
         if m == 0:
             return
+        # everything is checked before anything changes
+        r = None if randoms is None else check_randoms(randoms, m)
+        winds = None if wind is None else list(wind)
+        if winds is not None and (len(winds) != m or not all(isinstance(w, WindParams) for w in winds)):
+            raise ParameterError("wind", f"{len(winds)} values", f"{m} WindParams, one per restarted boat")
+        designs = None if designs is None else list(designs)
+        if designs is not None and (len(designs) != m or not all(isinstance(d, BoatParams) for d in designs)):
+            raise ParameterError("designs", f"{len(designs)} values", f"{m} BoatParams, one per restarted boat")
         setup = self.setup
-        if randoms is not None:
-            r = check_randoms(randoms, m)
+        if r is not None:
             omega, phase = frequencies_and_phases(np.broadcast_to(r, (m, *r.shape[1:])))
             setup.omega[index], setup.phase[index] = omega, phase
             self._write_setup_rows("omega", index, setup.omega[index])
             self._write_setup_rows("phase", index, setup.phase[index])
-        if wind is not None:
-            winds = list(wind)
-            if len(winds) != m or not all(isinstance(w, WindParams) for w in winds):
-                raise ParameterError("wind", f"{len(winds)} values", f"{m} WindParams, one per restarted boat")
+        if winds is not None:
             setup.wind[index] = [[w.mean, w.std, w.dir_std] for w in winds]
             self._write_setup_rows("wind_par", index, setup.wind[index])
         if designs is not None:
-            designs = list(designs)
-            if len(designs) != m or not all(isinstance(d, BoatParams) for d in designs):
-                raise ParameterError("designs", f"{len(designs)} values", f"{m} BoatParams, one per restarted boat")
             self._per_boat_designs()
             for i, d in zip(index, designs):
                 setup.designs[i] = d
@@ -383,6 +384,17 @@ class Ensemble:
             if name not in ("wind_x", "wind_y"):
                 self._write_rows(name, index, start[name])
         self._write_wind_now(index)
+
+    def stop(self, boats, status: int = ARRIVED) -> None:
+        """Stop the boats ``boats`` (int array) now with ``status`` (ARRIVED, CAPSIZED or NONFINITE),
+        recording their own time as ``stop_time``: for an end the caller judges, such as
+        arrival under manual control."""
+        index = np.ascontiguousarray(boats, dtype=np.int32)
+        if status not in (ARRIVED, CAPSIZED, NONFINITE):
+            raise ParameterError("status", status, f"one of {ARRIVED}, {CAPSIZED}, {NONFINITE} (arrived, capsized, "
+                                 "nonfinite)")
+        self._write_rows("status", index, np.full(index.size, status, dtype=np.int32))
+        self._write_rows("stop_time", index, self.boat_time()[index])
 
     def _per_boat_designs(self) -> None:
         """Give every boat its own entry of ``setup.unique_designs`` and of the polar table."""

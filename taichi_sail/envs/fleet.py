@@ -280,9 +280,8 @@ class Fleet:
         arrived = (status == RUNNING) & (self.distance <= c.arrival_radius)
         failed = (status == CAPSIZED) | (status == NONFINITE)
         if arrived.any():  # the engine's arrival check is the autopilot's; in manual mode the lane stops here
-            lanes = np.flatnonzero(arrived).astype(np.int32)
-            ens._write_rows("status", lanes, np.full(lanes.size, ARRIVED, dtype=np.int32))
-            ens._write_rows("stop_time", lanes, ens.boat_time()[lanes])
+            lanes = np.flatnonzero(arrived)
+            ens.stop(lanes, ARRIVED)
             q["status"][lanes] = ARRIVED
         terminated = arrived | failed
         truncated = ~terminated & (self.steps >= c.max_episode_steps)
