@@ -13,7 +13,6 @@ import dataclasses
 import json
 import math
 import os
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -63,17 +62,10 @@ def autopilot_param_names() -> dict[str, str]:
 
 
 def _autopilot_bounds(field: str) -> tuple[float, float]:
-    """The range AutopilotSettings accepts for a field, read from the error it gives for a huge value."""
+    """The range (low, high), SI, that AutopilotSettings accepts for a field (its field metadata)."""
     from taichi_sail.control.settings import AutopilotSettings
 
-    try:
-        AutopilotSettings(**{field: 1e300})
-    except ParameterError as exc:
-        m = re.search(r"\[([-+0-9.eE]+), ([-+0-9.eE]+)\]", exc.accepted)
-        if m:
-            return float(m.group(1)), float(m.group(2))
-    return -1e9, 1e9
-
+    return AutopilotSettings.ranges()[field]
 
 
 def _table() -> tuple[ParamDef, ...]:

@@ -1,4 +1,4 @@
-"""Autopilot and ensembles (issue 3): the control law in both engines, arrival, tacks, reproducibility."""
+"""Autopilot and ensembles: the control law in both engines, arrival, tacks, reproducibility."""
 
 import math
 
@@ -27,25 +27,163 @@ REFERENCE_LIKE_ANGLES = PolarAngles(beat_angle=(math.radians(75.0),) * 5, run_an
                                     beat_sail=(math.radians(35.0),) * 5, beat_course=(math.radians(90.0),) * 5)
 
 
-@pytest.mark.parametrize("angles", [DEFAULT_ANGLES, LEEWAY_ANGLES], ids=["no-leeway", "leeway"])
-def test_taichi_autopilot_matches_numpy_lane_by_lane(ti_cpu, angles):
+def _varied_angles():
+    """Polar data like the reference boat's that change with the wind speed (beat 70-78 deg, course made good
+    84-92 deg, run 145-165 deg, a sail table that varies over both axes, the cycle off at 10 m/s), so that
+    every interpolation counts."""
+    speeds = np.arange(5)
+    twa = np.radians(np.arange(0, 181, 5))
+    sail = 0.1 + 0.45 * twa[None, :] + 0.02 * speeds[:, None]
+    return PolarAngles(beat_angle=tuple(np.radians(70.0 + 2.0 * speeds)),
+                       run_angle=tuple(np.radians(145.0 + 5.0 * speeds)),
+                       beat_course=tuple(np.radians(84.0 + 2.0 * speeds)),
+                       beat_sail=tuple(np.radians(33.0 + speeds)), run_sail=tuple(np.radians(75.0 + speeds)),
+                       sail=tuple(map(tuple, sail)), pinch_cycle=(1.0, 1.0, 1.0, 0.0, 1.0))
+
+
+def _numpy_lanes(start, setup, boat_of_lane, step0, n_steps, settings, polar_rows, polar_angles):
+    """The NumPy form of the autopilot, with the NumPy dynamics (``physics.derivative``) and the engines' step,
+    run for ``n_steps`` from many starts at once: lane j is boat ``boat_of_lane[j]`` of ``setup`` started from
+    ``start`` (name -> (L,) arrays) at step ``step0[j]``. Returns the quantities after the last step and the
+    events counted on the way (tacks, gybes, header tacks, shoots started)."""
+    from taichi_sail.control.numpy_autopilot import numpy_autopilot, read_instruments
+    from taichi_sail.control.settings import (
+        MEMORY_FLOATS,
+        MEMORY_INTS,
+        ORDER_FLOATS,
+        ORDER_INTS,
+        POLAR_WIND_SPEEDS,
+        SETTING_INDEX,
+        ZONE_BEAT,
+        ZONE_SHOOT,
+        wrap,
+    )
+    from taichi_sail.engines.api import ARRIVED, CAPSIZED, NONFINITE
+    from taichi_sail.model.physics import STATE_NAMES, BoatArrays, derivative
+    from taichi_sail.model.wind import wind_velocity
+
+    b = boat_of_lane
+    boat = BoatArrays.from_table(setup.boats[b])
+    omega, phase, wind = setup.omega[b], setup.phase[b], setup.wind[b]
+    lim, dt = setup.limits, setup.dt
+    q = {name: np.array(values) for name, values in start.items()}
+    y = np.stack([q[n] for n in STATE_NAMES], axis=1)
+    s = settings.as_array()
+    events = {"tacks": 0, "gybes": 0, "header tacks": 0, "shoots": 0}
+    lay = np.asarray(polar_angles.beat_course)
+
+    def wind_at(t):
+        w = wind_velocity(t, omega, phase, wind[:, 0], wind[:, 1], wind[:, 2])
+        return w[:, 0], w[:, 1]
+
+    for n in range(n_steps):
+        t = (step0 + n) * dt  # as the kernel forms it
+        running = q["status"] == RUNNING
+        instruments = read_instruments(y, *wind_at(t), boat.masthead_height)
+        before = {name: q[name] for name in ("tacks", "gybes", "zone", "tack_side")}
+        memory = {name: q[name] for name in MEMORY_FLOATS + MEMORY_INTS}
+        q["rudder_cmd"], q["sail_cmd"], memory = numpy_autopilot(
+            t, dt, running, instruments, {name: q[name] for name in ORDER_FLOATS + ORDER_INTS}, memory,
+            q["rudder_cmd"], q["sail_cmd"], s, polar_rows, lim.rudder_max, lim.sail_max)
+        q.update(memory)
+        tacked = q["tacks"] > before["tacks"]
+        events["tacks"] += int(tacked.sum())
+        events["gybes"] += int((q["gybes"] > before["gybes"]).sum())
+        events["shoots"] += int(((q["zone"] == ZONE_SHOOT) & (before["zone"] != ZONE_SHOOT)).sum())
+        # a tack with the target short of the other tack's layline (and well inside the corridor): a header
+        wind_from = np.arctan2(-q["wind_est_y"], -q["wind_est_x"])
+        r = wrap(np.arctan2(q["target_y"] - y[:, 1], q["target_x"] - y[:, 0]) - wind_from)
+        lay_now = np.interp(np.hypot(q["wind_est_x"], q["wind_est_y"]), POLAR_WIND_SPEEDS, lay)
+        short = -before["tack_side"] * r < lay_now - s[SETTING_INDEX["tack_hysteresis"]] - 0.01
+        events["header tacks"] += int((tacked & short & (before["zone"] == ZONE_BEAT)).sum())
+        for name, rate, bound in (("rudder", lim.rudder_rate, lim.rudder_max), ("sail", lim.sail_rate, lim.sail_max)):
+            step = np.clip(q[name + "_cmd"] - q[name], -rate * dt, rate * dt)
+            q[name] = np.where(running, np.clip(q[name] + step, -bound, bound), q[name])
+        w0, wh, w1 = wind_at(t), wind_at(t + dt / 2.0), wind_at(t + dt)
+        k1 = derivative(y, q["rudder"], q["sail"], *w0, boat)
+        k2 = derivative(y + dt / 2.0 * k1, q["rudder"], q["sail"], *wh, boat)
+        k3 = derivative(y + dt / 2.0 * k2, q["rudder"], q["sail"], *wh, boat)
+        k4 = derivative(y + dt * k3, q["rudder"], q["sail"], *w1, boat)
+        with np.errstate(all="ignore"):
+            new = y + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        finite = np.isfinite(new).all(axis=1)
+        ok = running & finite
+        q["path_length"] = np.where(ok, q["path_length"] + np.hypot(new[:, 0] - y[:, 0], new[:, 1] - y[:, 1]),
+                                    q["path_length"])
+        y = np.where(ok[:, None], new, y)
+        q["max_heel"] = np.where(ok, np.maximum(q["max_heel"], np.abs(y[:, 6])), q["max_heel"])
+        capsized = ok & (np.abs(y[:, 6]) >= math.pi / 2.0)
+        arrived = ok & ~capsized & (q["mode"] == MODE_TARGET) & (
+            np.hypot(q["target_x"] - y[:, 0], q["target_y"] - y[:, 1]) <= q["arrival_radius"])
+        stopped = (running & ~finite) | capsized | arrived
+        q["status"] = np.where(running & ~finite, NONFINITE, np.where(capsized, CAPSIZED,
+                               np.where(arrived, ARRIVED, q["status"])))
+        q["stop_time"] = np.where(stopped, t + dt, q["stop_time"])
+    q.update({name: y[:, i] for i, name in enumerate(STATE_NAMES)})
+    return q, events
+
+
+def test_taichi_autopilot_matches_numpy_lane_by_lane_for_600_s(ti_cpu):
+    """The two forms of the autopilot, lane by lane, over 600 s in which tacks (header tacks among them), gybes,
+    shoots and the pinch-and-foot cycle all occur: 24 boats of different designs in different winds (gusty,
+    and steady, where the cycle runs), targets in every direction and at several distances, a boat that
+    arrives getting a new target. The Taichi engine sails the whole run; every second, the NumPy form restarts
+    from the Taichi state and sails that second, and every per-boat quantity must agree. (Restarting each
+    second keeps a near-tie in a discrete choice, which either form may take in the last bit, from growing
+    into a different run.)"""
     from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
-    tx, ty = _targets()
-    boats = [BoatParams(length=5 + i) for i in range(8)]
-    setup = EnsembleSetup.build(8, boats, [WindParams(6 + i % 3, 1.0, 0.2) for i in range(8)], seed=5)
-    engines = [NumpyEnsemble(setup), TaichiEnsemble(setup)]
-    for e in engines:
-        e.set_polar_angles(angles)
-        e.set_autopilot(True, tx, ty)
-        e.advance(100)  # 2 s: rudder, sail table, wind estimate, zones all exercised
-    a, b = (e.snapshot() for e in engines)
-    for name in ("x", "y", "alpha", "beta", "rudder", "sail", "rudder_cmd", "sail_cmd", "wind_est_x", "wind_mean_y",
-                 "path_length"):
-        np.testing.assert_allclose(a[name], b[name], rtol=1e-7, atol=1e-9, err_msg=name)
-    for name in ("zone", "tack_side", "tacks", "mode"):
-        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
-    assert (a["mode"] == MODE_TARGET).all()
+    n = 24
+    rng = np.random.default_rng(11)
+    boats = [BoatParams(length=5.0 + 7.0 * i / (n - 1), ballast_ratio=0.6 + 0.4 * (i % 3) / 2) for i in range(n)]
+    winds = [WindParams(6.0 + 6.0 * (i % 4) / 3, 1.0, 0.2) if i % 6 else WindParams(6.0 + (i % 4), 0.0, 0.0)
+             for i in range(n)]
+    setup = EnsembleSetup.build(n, boats, winds, seed=5)
+    angles = _varied_angles()
+    settings = AutopilotSettings()
+
+    def new_targets(count):
+        """60-400 m away: anywhere, close to abeam (where boats shoot) or deep downwind (where they gybe)."""
+        kind = rng.integers(0, 3, count)
+        side = rng.choice([-1.0, 1.0], count)
+        a = np.choose(kind, [rng.uniform(-math.pi, math.pi, count), side * rng.uniform(1.4, 1.8, count),
+                             side * rng.uniform(2.8, math.pi, count)])
+        d = rng.uniform(60.0, 400.0, count)
+        return d * np.cos(WIND_FROM + a), d * np.sin(WIND_FROM + a)
+
+    e = TaichiEnsemble(setup, settings)
+    e.set_polar_angles(angles)
+    e.set_autopilot(True, *new_targets(n))
+    chunk, seconds = 50, 600
+    starts, ends, step0 = [], [], []
+    for _ in range(seconds):
+        status = e.get("status")
+        done = status == ARRIVED
+        if done.any():  # a new target for each boat that has arrived, the others keep theirs
+            tx, ty = new_targets(n)
+            e.set_autopilot(True, np.where(done, tx, e.get("target_x")), np.where(done, ty, e.get("target_y")))
+        starts.append(e.snapshot())
+        step0.append(e.steps_done)
+        e.advance(chunk)
+        ends.append(e.snapshot())
+    lanes = {name: np.concatenate([s[name] for s in starts]) for name in starts[0]}
+    expect = {name: np.concatenate([s[name] for s in ends]) for name in ends[0]}
+    boat_of_lane = np.tile(np.arange(n), seconds)
+    got, events = _numpy_lanes(lanes, setup, boat_of_lane, np.repeat(step0, n), chunk, settings,
+                               e.polar_table[setup.design_index[boat_of_lane]], angles)
+    for name, value in expect.items():
+        if value.dtype.kind == "i":
+            mismatch = np.flatnonzero(got[name] != value)
+            assert mismatch.size == 0, (name, mismatch[:5] // n, mismatch[:5] % n)
+        else:
+            np.testing.assert_allclose(got[name], value, rtol=1e-7, atol=1e-9, err_msg=name, equal_nan=True)
+    # the cycle's clock restarts at every step it does not run: an older start at the end of a second means it ran
+    cycling = [(s["status"] == RUNNING) & (s["foot_start_time"] < (step + chunk - 1) * setup.dt - 1e-6)
+               for s, step in zip(ends, step0)]
+    assert events["tacks"] >= 10 and events["gybes"] >= 3, events
+    assert events["header tacks"] >= 5 and events["shoots"] >= 2, events
+    assert np.any(cycling), "the pinch-and-foot cycle never ran"
+    assert ((lanes["status"] == RUNNING) & (expect["status"] == ARRIVED)).sum() >= 10
 
 
 def test_autopilot_sees_only_instruments_rudder_turns_toward_heading(ti_cpu):
@@ -380,3 +518,16 @@ def test_pinch_cycle_calibration_keeps_the_cycle_only_where_it_gains(ti_cpu):
     bad_settings = AutopilotSettings(pinch_angle_light=math.radians(10.0), pinch_angle_strong=math.radians(10.0))
     bad = calibrate_pinch_cycle([BoatParams()], [REFERENCE_LIKE_ANGLES], TaichiEnsemble, settings=bad_settings)[0]
     assert bad == (0.0,) * 5, bad
+
+
+def test_every_setting_has_a_range_unit_group_and_doc_and_refuses_values_outside():
+    from taichi_sail.control.settings import SETTING_GROUPS
+    from taichi_sail.errors import ParameterError
+
+    rows = AutopilotSettings.describe()
+    assert [r["name"] for r in rows] == list(AutopilotSettings.ranges())
+    for r in rows:
+        assert r["group"] in SETTING_GROUPS and r["unit"] and r["doc"], r
+        assert r["low"] <= r["default"] <= r["high"], r
+        with pytest.raises(ParameterError, match=r["name"]):
+            AutopilotSettings(**{r["name"]: r["high"] + 1.0})

@@ -201,9 +201,8 @@ def calibrate_pinch_cycle(designs: Sequence[BoatParams], angles: Sequence[PolarA
     Every (design, wind speed) sails a beat from rest toward a target dead upwind in steady wind,
     its wind estimate settled (so that the cycle runs from the start), twice: with the cycle and
     without (two ensemble launches). The cycle parameters are the same for every design, tuned on
-    the reference boat; on other designs it can lose (measured in 8 m/s: +0.33 m/s against +0.12
-    with a large keel, -0.30 against -0.17 on a 5 m hull), so it is kept only where it gains.
-    A capsize counts as no gain.
+    the reference boat; on other designs it can lose (docs/autopilot.md), so it is kept only where
+    it gains. A capsize counts as no gain.
     """
     designs, angles = list(designs), list(angles)
     # one leg (no tacks); the gust threshold out of the way: the flags alone switch the cycle here
@@ -255,7 +254,7 @@ AUTOPILOT_POLAR_GRID = {"sail_deg": SAIL_DEG, "duration": 240.0, "measure": 120.
 """The autopilot's own polar has shorter runs than ``taichi-sail polar`` so that a new design
 costs seconds, not minutes; the sail angles stay 5 deg apart (the best beat trim is a narrow
 optimum) and the runs long enough that the oscillating runs close to the wind do not win
-by luck (at 120 s with a 60 s window they set the 8 m/s beat angle to 50 deg)."""
+by luck (shorter windows did, docs/autopilot.md)."""
 
 
 def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: AutopilotSettings | None = None,

@@ -1,8 +1,8 @@
 """The autopilot's algorithm, in its NumPy form (the oracle of the kernel form).
 
-The algorithm itself is written twice, as the engines are: ``autopilot_step`` in
-``taichi_engine`` (a ``ti.func`` run inside the kernel for every boat) and
-``numpy_autopilot`` here (vectorized, the oracle). Both follow this description:
+The algorithm is written twice, as the engines are: ``kernel_autopilot`` (``ti.func``s that the
+Taichi engine's kernel runs for every boat at every step) and ``numpy_autopilot`` here
+(vectorized over boats, the oracle). Both follow this description, step by step:
 
 Instruments (nothing else is read): position, velocity over ground, heading alpha, yaw
 rate, heel beta, and the apparent wind at the masthead (hull frame), i.e.
@@ -78,14 +78,21 @@ import numpy as np
 from taichi_sail.model.physics import rotate
 
 from .settings import (
+    BEAT_COLUMN,
+    BEAT_SAIL_COLUMN,
     COURSE_COLUMN,
     CYCLE_COLUMN,
     GUST_START,
+    LEEWAY_MIN_SPEED,
+    MEMORY_FLOATS,
+    MEMORY_INTS,
     MODE_MANUAL,
     MODE_TARGET,
     N_TABLE_TWA,
     PINCH_WIND_SPAN_MIN,
     POLAR_WIND_SPEEDS,
+    RUN_COLUMN,
+    RUN_SAIL_COLUMN,
     SAIL_COLUMN,
     SETTING_INDEX,
     SHOOT_END_SPEED,
@@ -98,33 +105,78 @@ from .settings import (
     wrap,
 )
 
+INSTRUMENTS = ("x", "y", "vx", "vy", "heading", "yaw_rate", "heel", "heel_rate", "apparent_wind_x",
+               "apparent_wind_y")
+"""What the autopilot reads, each (N,): position m and velocity over ground m/s (world frame), heading rad,
+yaw rate rad/s, heel rad, heel rate rad/s, and the apparent wind at the masthead, m/s, hull frame."""
 
-def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
-    """One control step of the autopilot for every running boat of a ``NumpyEnsemble``.
 
-    Reads only the instruments (state and the masthead apparent wind), writes the rudder and
-    sail commands and the autopilot's own state. See the module docstring for the algorithm.
+def read_instruments(state: np.ndarray, wind_x: np.ndarray, wind_y: np.ndarray,
+                     masthead_height: np.ndarray) -> dict[str, np.ndarray]:
+    """The instruments of N boats: ``state`` (N, 8) in ``STATE_NAMES`` order, the true wind at each boat
+    (N,) m/s world frame, and the masthead heights h_mast (N,) m. The masthead vane moves with the heel:
+    ``aw = (v_W - v) R(-alpha) - [0, h_mast beta_dot]``."""
+    x, y, vx, vy, alpha, alpha_dot, beta, beta_dot = state.T
+    aw_x, aw_y = rotate(wind_x - vx, wind_y - vy, -alpha)
+    aw_y = aw_y - masthead_height * beta_dot
+    return {"x": x, "y": y, "vx": vx, "vy": vy, "heading": alpha, "yaw_rate": alpha_dot, "heel": beta,
+            "heel_rate": beta_dot, "apparent_wind_x": aw_x, "apparent_wind_y": aw_y}
+
+
+def numpy_autopilot(t: float, dt: float, running: np.ndarray, instruments: dict, orders: dict, memory: dict,
+                    rudder_cmd: np.ndarray, sail_cmd: np.ndarray, settings: np.ndarray, polar_rows: np.ndarray,
+                    rudder_max: float, sail_max: float) -> tuple[np.ndarray, np.ndarray, dict]:
+    """One control step of the autopilot for N boats (see the module docstring for the algorithm).
+
+    Parameters
+    ----------
+    t, dt : the time of this step and the step, s
+    running : (N,) bool, the boats still sailing (the others are left as they are)
+    instruments : ``INSTRUMENTS`` -> (N,) arrays (``read_instruments``)
+    orders : ``ORDER_FLOATS + ORDER_INTS`` -> (N,) arrays: mode, target, arrival radius, heading setpoint
+    memory : ``MEMORY_FLOATS + MEMORY_INTS`` -> (N,) arrays, the autopilot's own state (not modified)
+    rudder_cmd, sail_cmd : (N,) the commands in force, rad (kept for boats the autopilot does not steer)
+    settings : (n_settings,) ``AutopilotSettings.as_array()``
+    polar_rows : (N, TABLE_WIDTH) each boat's design's row of the polar table (``PolarAngles.as_row``)
+    rudder_max, sail_max : the actuators' limits, rad
+
+    Returns
+    -------
+    (rudder_cmd, sail_cmd, memory): the new commands (N,) rad and a new memory dict.
     """
-    q, boat, s = ens._q, ens.boat, ens.settings_array
-    mode = q["mode"]
+    q = {name: np.array(memory[name]) for name in MEMORY_FLOATS + MEMORY_INTS}
+    rudder_cmd, sail_cmd = np.array(rudder_cmd, dtype=np.float64), np.array(sail_cmd, dtype=np.float64)
+    mode = orders["mode"]
     active = running & (mode != MODE_MANUAL)
     if not active.any():
-        return
-    x, y, vx, vy, alpha, alpha_dot, beta, beta_dot = ens._y.T
-    wind = ens._wind(t)
-    # --- instruments: apparent wind at the masthead, hull frame ---
-    aw_x, aw_y = rotate(wind[0] - vx, wind[1] - vy, -alpha)
-    aw_y = aw_y - boat.masthead_height * beta_dot
-    # --- true wind from the triangle, filtered ---
-    tw_x, tw_y = rotate(aw_x, aw_y, alpha)
-    tw_x, tw_y = tw_x + vx, tw_y + vy
+        return rudder_cmd, sail_cmd, q
+    target = mode == MODE_TARGET
+    s = settings
+    tws, wind_from = _estimate_wind(q, instruments, active, dt, s)
+    heading, zone, cycling, pinned, at_speed = _choose_heading(q, instruments, orders, t, target, active, tws,
+                                                               wind_from, s, polar_rows)
+    sail = _sail_command(q, instruments, tws, wind_from, zone, pinned, cycling, at_speed, s, polar_rows, sail_max)
+    rudder = _rudder_command(q, instruments, heading, target, s, rudder_max)
+    rudder_cmd = np.where(active, rudder, rudder_cmd)
+    sail_cmd = np.where(active & target, sail, sail_cmd)
+    # boats the autopilot does not steer this step keep their memory as it was
+    q = {name: np.where(active, value, memory[name]) for name, value in q.items()}
+    return rudder_cmd, sail_cmd, q
+
+
+def _estimate_wind(q, ins, active, dt, s):
+    """Steps 1 and 1b: the true wind from the wind triangle, filtered; its slow mean; the gust level.
+    Updates ``q`` for the active boats; returns the estimated true wind speed m/s and the direction it comes
+    from, rad."""
+    tw_x, tw_y = rotate(ins["apparent_wind_x"], ins["apparent_wind_y"], ins["heading"])
+    tw_x, tw_y = tw_x + ins["vx"], tw_y + ins["vy"]
     first = (q["wind_est_x"] == 0.0) & (q["wind_est_y"] == 0.0)  # no estimate yet (true wind is never 0)
-    gain = min(1.0, ens.dt / s[SETTING_INDEX["wind_time_constant"]])
+    gain = min(1.0, dt / s[SETTING_INDEX["wind_time_constant"]])
     q["wind_est_x"] = np.where(active, np.where(first, tw_x, q["wind_est_x"] + gain * (tw_x - q["wind_est_x"])),
                                q["wind_est_x"])
     q["wind_est_y"] = np.where(active, np.where(first, tw_y, q["wind_est_y"] + gain * (tw_y - q["wind_est_y"])),
                                q["wind_est_y"])
-    slow = min(1.0, ens.dt / s[SETTING_INDEX["mean_wind_time_constant"]])
+    slow = min(1.0, dt / s[SETTING_INDEX["mean_wind_time_constant"]])
     for c, tw_c in (("x", tw_x), ("y", tw_y)):
         mean = q["wind_mean_" + c]
         q["wind_mean_" + c] = np.where(active, np.where(first, tw_c, mean + slow * (tw_c - mean)), mean)
@@ -134,27 +186,31 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     gust = q["wind_gust"]
     q["wind_gust"] = np.where(active, np.where(first, GUST_START, gust + slow * (deviation - gust)), gust)
     ex, ey = q["wind_est_x"], q["wind_est_y"]
-    wind_from = np.arctan2(-ey, -ex)
-    tws = np.hypot(ex, ey)
-    # --- desired heading ---
-    target = mode == MODE_TARGET
-    to_x, to_y = q["target_x"] - x, q["target_y"] - y
+    return np.hypot(ex, ey), np.arctan2(-ey, -ex)
+
+
+def _choose_heading(q, ins, orders, t, target, active, tws, wind_from, s, table):
+    """Steps 2 and 3: zone, tack and gybe decisions, shooting, pinch and foot, the heading wanted.
+    Updates ``q``; returns the heading rad, the zone, whether the cycle runs and whether a reach is pinned
+    at the beat angle, (N,) each, and the per-speed reader of the polar table at the estimated wind speed."""
+    x, y, vx, vy, alpha = ins["x"], ins["y"], ins["vx"], ins["vy"], ins["heading"]
+    to_x, to_y = orders["target_x"] - x, orders["target_y"] - y
     bearing = np.arctan2(to_y, to_x)
     distance = np.hypot(to_x, to_y)
     r = wrap(bearing - wind_from)
     n = len(POLAR_WIND_SPEEDS)
     speeds = np.asarray(POLAR_WIND_SPEEDS)
-    table = ens.polar_table[ens.setup.design_index]
     idx = np.clip(np.searchsorted(speeds, tws) - 1, 0, n - 2)
     frac = np.clip((tws - speeds[idx]) / (speeds[idx + 1] - speeds[idx]), 0.0, 1.0)
-    rows = np.arange(ens.n_boats)
+    rows = np.arange(len(tws))
 
     def at_speed(column):
         """A per-wind-speed row of the polar table starting at ``column``, at the estimated wind speed."""
         return table[rows, column + idx] + frac * (table[rows, column + idx + 1] - table[rows, column + idx])
 
-    beat = at_speed(0)
-    run = at_speed(n)
+    at_speed.idx, at_speed.frac = idx, frac
+    beat = at_speed(BEAT_COLUMN)
+    run = at_speed(RUN_COLUMN)
     lay = np.maximum(at_speed(COURSE_COLUMN), beat)
     hyst = s[SETTING_INDEX["tack_hysteresis"]]
     zone = q["zone"]
@@ -188,7 +244,7 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     # there; once started, the shoot goes on while the target stays on this side and the boat moves
     may_shoot = target & (new_zone == ZONE_BEAT) & near & (side * r > 0.0)
     starts = ((distance <= s[SETTING_INDEX["shoot_coast"]] * speed * speed)
-              & (distance * np.cos(r) - q["arrival_radius"] <= s[SETTING_INDEX["shoot_reach"]] * speed * speed))
+              & (distance * np.cos(r) - orders["arrival_radius"] <= s[SETTING_INDEX["shoot_reach"]] * speed * speed))
     shooting = may_shoot & np.where(was_shooting, speed > SHOOT_END_SPEED, starts)
     turn = target & (new_zone != ZONE_DIRECT) & may_turn & on_layline & ~entering & ~shooting
     side = np.where(turn, -side, side)
@@ -202,7 +258,7 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     q["last_tack_time"] = np.where(turn, t, q["last_tack_time"])
     q["tack_side"] = np.where(target, np.where(new_zone == ZONE_DIRECT, np.where(r >= 0.0, 1, -1), side), side)
     q["zone"] = np.where(target, np.where(shooting, ZONE_SHOOT, new_zone), q["zone"])
-    course = np.where(speed > 0.3, np.arctan2(vy, vx), alpha)
+    course = np.where(speed > LEEWAY_MIN_SPEED, np.arctan2(vy, vx), alpha)
     # steering straight at the target aims the course over ground, not the bow, at it (leeway)
     direct = bearing + np.clip(wrap(alpha - course), -s[SETTING_INDEX["max_leeway_correction"]],
                                s[SETTING_INDEX["max_leeway_correction"]])
@@ -235,7 +291,7 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     pinching = t - q["foot_start_time"] >= foot_time
     heading = np.where(cycling, wind_from + side * np.where(pinching, pinch_angle, s[SETTING_INDEX["foot_angle"]]),
                        heading)
-    heading = np.where(target, heading, q["heading_setpoint"])
+    heading = np.where(target, heading, orders["heading_setpoint"])
     if s[SETTING_INDEX["wear_instead_of_tack"]] > 0.5:
         # any big turn whose short way crosses head to wind goes round through downwind instead
         # (the start, a zone change): from rest or slow, this boat stalls in irons
@@ -244,9 +300,16 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
         crosses = (twa_now * (twa_now + short) < 0.0) & (np.abs(short) > math.pi / 2)
         q["wearing"] = np.where(target & active & (q["wearing"] == 0) & crosses, np.where(short >= 0.0, -1, 1),
                                 q["wearing"])
-    # --- rudder: PD on heading ---
+    return heading, new_zone, cycling, pinned, at_speed
+
+
+def _rudder_command(q, ins, heading, target, s, rudder_max):
+    """Step 4: leeway feed-forward plus PD on the heading error, the long way round while wearing.
+    Ends a wear that is done (updates ``q``); returns the rudder command, rad."""
+    alpha, vx, vy = ins["heading"], ins["vx"], ins["vy"]
+    speed = np.hypot(vx, vy)
     # feed-forward: a rudder aligned with the flow past the stern (the leeway) makes no yaw moment
-    leeway = np.where(speed > 0.3, wrap(course - alpha), 0.0)
+    leeway = np.where(speed > LEEWAY_MIN_SPEED, wrap(np.arctan2(vy, vx) - alpha), 0.0)
     err = wrap(heading - alpha)
     wearing = q["wearing"]
     # while wearing, the error is measured the long way round in the chosen direction
@@ -254,33 +317,34 @@ def numpy_autopilot(ens, t: float, running: np.ndarray) -> None:
     done = (wearing != 0) & (np.abs(err) < WEAR_DONE)
     q["wearing"] = np.where(done | ~target, 0, wearing)
     err = np.where(q["wearing"] != 0, long_way, err)
-    rudder = leeway - s[SETTING_INDEX["k_p"]] * err + s[SETTING_INDEX["k_d"]] * alpha_dot
-    q["rudder_cmd"] = np.where(active, np.clip(rudder, -ens.setup.limits.rudder_max, ens.setup.limits.rudder_max),
-                               q["rudder_cmd"])
-    # --- sail: the polar's table at the estimated wind, to leeward, eased for heel ---
+    rudder = leeway - s[SETTING_INDEX["k_p"]] * err + s[SETTING_INDEX["k_d"]] * ins["yaw_rate"]
+    return np.clip(rudder, -rudder_max, rudder_max)
+
+
+def _sail_command(q, ins, tws, wind_from, zone, pinned, cycling, at_speed, s, table, sail_max):
+    """Step 5: the sail from the polar at the estimated wind, to leeward, eased for heel; rad."""
+    twa_heading = wrap(ins["heading"] - wind_from)
+    idx, frac = at_speed.idx, at_speed.frac
+    rows = np.arange(len(tws))
     n_twa = N_TABLE_TWA
-    twa_heading = wrap(alpha - wind_from)
     u = np.clip(np.abs(twa_heading) / math.radians(TABLE_TWA_STEP_DEG), 0.0, n_twa - 1.0)
     j = np.minimum(np.floor(u).astype(int), n_twa - 2)
     g = u - j
-    base = SAIL_COLUMN
 
     def cell(si, ji):
-        return table[rows, base + si * n_twa + ji]
+        return table[rows, SAIL_COLUMN + si * n_twa + ji]
 
     lo = cell(idx, j) + g * (cell(idx, j + 1) - cell(idx, j))
     hi = cell(idx + 1, j) + g * (cell(idx + 1, j + 1) - cell(idx + 1, j))
     magnitude = lo + frac * (hi - lo)
-    beat_sail = at_speed(2 * n)
-    run_sail = at_speed(3 * n)
     # pointing as high as the boat goes: trim as on a beat (the max-speed sail sags off to leeward)
-    magnitude = np.where((new_zone == ZONE_BEAT) | pinned, beat_sail,
-                         np.where(new_zone == ZONE_RUN, run_sail, magnitude))
+    magnitude = np.where((zone == ZONE_BEAT) | pinned, at_speed(BEAT_SAIL_COLUMN),
+                         np.where(zone == ZONE_RUN, at_speed(RUN_SAIL_COLUMN), magnitude))
     # strong wind: wearing downwind of the beam, the sail goes to the centre line (no crash gybe)
-    centre = (wearing != 0) & (np.abs(twa_heading) > math.pi / 2) & (tws >= s[SETTING_INDEX["wear_centre_wind"]])
+    centre = ((q["wearing"] != 0) & (np.abs(twa_heading) > math.pi / 2)
+              & (tws >= s[SETTING_INDEX["wear_centre_wind"]]))
     magnitude = np.where(centre, 0.0, magnitude)
     heel_limit = np.where(cycling, s[SETTING_INDEX["pinch_heel_limit"]], s[SETTING_INDEX["heel_limit"]])
-    magnitude = magnitude + s[SETTING_INDEX["heel_ease"]] * np.maximum(np.abs(beta) - heel_limit, 0.0)
-    magnitude = np.minimum(magnitude, ens.setup.limits.sail_max)
-    sail = np.where(twa_heading >= 0.0, -magnitude, magnitude)
-    q["sail_cmd"] = np.where(active & target, sail, q["sail_cmd"])
+    magnitude = magnitude + s[SETTING_INDEX["heel_ease"]] * np.maximum(np.abs(ins["heel"]) - heel_limit, 0.0)
+    magnitude = np.minimum(magnitude, sail_max)
+    return np.where(twa_heading >= 0.0, -magnitude, magnitude)

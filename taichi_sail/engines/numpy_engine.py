@@ -10,8 +10,15 @@ import math
 
 import numpy as np
 
-from taichi_sail.control.numpy_autopilot import numpy_autopilot
-from taichi_sail.control.settings import MODE_TARGET, AutopilotSettings
+from taichi_sail.control.numpy_autopilot import numpy_autopilot, read_instruments
+from taichi_sail.control.settings import (
+    MEMORY_FLOATS,
+    MEMORY_INTS,
+    MODE_TARGET,
+    ORDER_FLOATS,
+    ORDER_INTS,
+    AutopilotSettings,
+)
 from taichi_sail.engines.api import (
     ARRIVED,
     CAPSIZED,
@@ -69,16 +76,29 @@ class NumpyEnsemble(Ensemble):
             step = np.clip(cmd - actual, -rate * self.dt, rate * self.dt)
             actual[:] = np.where(running, np.clip(actual + step, -bound, bound), actual)
 
+    def _autopilot(self, t, running, polar_rows, lim):
+        """The autopilot's step from the boats' instruments; writes the commands and its memory."""
+        q = self._q
+        instruments = read_instruments(self._y, *self._wind(t), self.boat.masthead_height)
+        orders = {n: q[n] for n in ORDER_FLOATS + ORDER_INTS}
+        memory = {n: q[n] for n in MEMORY_FLOATS + MEMORY_INTS}
+        q["rudder_cmd"], q["sail_cmd"], memory = numpy_autopilot(
+            t, self.dt, running, instruments, orders, memory, q["rudder_cmd"], q["sail_cmd"], self.settings_array,
+            polar_rows, lim.rudder_max, lim.sail_max)
+        q.update(memory)
+
     def _advance(self, n_steps: int) -> None:
         dt = self.dt
         f = derivative
+        polar_rows = self.polar_table[self.setup.design_index]
+        lim = self.setup.limits
         for i in range(n_steps):
             status = self._q["status"]
             running = status == RUNNING
             if not running.any():
                 break
             t = (self.steps_done + i) * dt
-            numpy_autopilot(self, t, running)
+            self._autopilot(t, running, polar_rows, lim)
             self._slew(running)
             rudder, sail, boat, y = self._q["rudder"], self._q["sail"], self.boat, self._y
             w0, wh, w1 = self._wind(t), self._wind(t + dt / 2.0), self._wind(t + dt)

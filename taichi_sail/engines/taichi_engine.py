@@ -20,24 +20,20 @@ import math
 
 import numpy as np
 
-from taichi_sail.control.settings import (
-    AUTOPILOT_FLOATS,
-    AUTOPILOT_INTS,
-    COURSE_COLUMN,
-    CYCLE_COLUMN,
-    GUST_START,
-    N_TABLE_TWA,
-    PINCH_WIND_SPAN_MIN,
-    POLAR_WIND_SPEEDS,
-    SAIL_COLUMN,
-    SETTING_INDEX,
-    SHOOT_END_SPEED,
-    TABLE_TWA_STEP_DEG,
-    WEAR_DONE,
-    AutopilotSettings,
-)
+from taichi_sail.control.kernel_autopilot import build_kernel_autopilot
+from taichi_sail.control.settings import AUTOPILOT_FLOATS, AUTOPILOT_INTS, MODE_MANUAL, MODE_TARGET, AutopilotSettings
 from taichi_sail.engines import runtime
-from taichi_sail.engines.api import FLOAT_QUANTITIES, INT_QUANTITIES, Ensemble, EnsembleSetup, start_state
+from taichi_sail.engines.api import (
+    ARRIVED,
+    CAPSIZED,
+    FLOAT_QUANTITIES,
+    INT_QUANTITIES,
+    NONFINITE,
+    RUNNING,
+    Ensemble,
+    EnsembleSetup,
+    start_state,
+)
 from taichi_sail.model.physics import BOAT_COLUMNS, STATE_NAMES
 
 WIND_RESYNC = 64
@@ -180,44 +176,7 @@ def _build_kernels():
         """sin/cos of (a + b) from those of a and of b, elementwise."""
         return s * cs + c * sn, c * cs - s * sn
 
-    # --- autopilot (see taichi_sail/autopilot.py for the algorithm; this is its kernel form) ---
-    NW = len(POLAR_WIND_SPEEDS)
-    W0 = POLAR_WIND_SPEEDS[0]
-    WSTEP = POLAR_WIND_SPEEDS[1] - POLAR_WIND_SPEEDS[0]
-    S = SETTING_INDEX
-    NA = N_TABLE_TWA
-    SAIL_COL = SAIL_COLUMN
-    COURSE_COL = COURSE_COLUMN
-    CYCLE_COL = CYCLE_COLUMN
-    WEAR_END = WEAR_DONE
-    TWA_STEP = math.radians(TABLE_TWA_STEP_DEG)
-
-    @ti.func
-    def wrap(a):
-        return a - 2.0 * PI * ti.floor((a + PI) / (2.0 * PI))
-
-    @ti.func
-    def polar_angle(d, table: ti.template(), column0, tws):
-        """Linear interpolation of a tabulated angle over the evenly spaced POLAR_WIND_SPEEDS."""
-        u = ti.min(ti.max((tws - W0) / WSTEP, 0.0), NW - 1.0)
-        j = ti.min(ti.cast(ti.floor(u), ti.i32), NW - 2)
-        f = u - j
-        return table[d, column0 + j] + f * (table[d, column0 + j + 1] - table[d, column0 + j])
-
-    @ti.func
-    def table_sail(d, table: ti.template(), tws, twa_abs):
-        """Bilinear read of the sail table at (wind speed, |true wind angle|)."""
-        u = ti.min(ti.max((tws - W0) / WSTEP, 0.0), NW - 1.0)
-        j = ti.min(ti.cast(ti.floor(u), ti.i32), NW - 2)
-        f = u - j
-        v = ti.min(ti.max(twa_abs / TWA_STEP, 0.0), NA - 1.0)
-        k = ti.min(ti.cast(ti.floor(v), ti.i32), NA - 2)
-        g = v - k
-        c0 = SAIL_COL + j * NA + k
-        c1 = c0 + NA
-        lo = table[d, c0] + g * (table[d, c0 + 1] - table[d, c0])
-        hi = table[d, c1] + g * (table[d, c1 + 1] - table[d, c1])
-        return lo + f * (hi - lo)
+    ap = build_kernel_autopilot()  # the autopilot's kernel form (taichi_sail/control/kernel_autopilot.py)
 
     @ti.kernel
     def advance(n_steps: ti.i32, step0: ti.i32, dt: float,
@@ -226,26 +185,24 @@ def _build_kernels():
                 status: ndi, stop_time: nd1,
                 mode: ndi, tack_side: ndi, tacks: ndi, gybes: ndi, zone: ndi, wearing: ndi,
                 target_x: nd1, target_y: nd1, arrival_radius: nd1, heading_setpoint: nd1, last_tack_time: nd1,
-                wind_est_x: nd1, wind_est_y: nd1, wind_mean_x: nd1, wind_mean_y: nd1,
-                path_length: nd1, max_heel: nd1, foot_start_time: nd1, wind_gust: nd1,
+                wind_est_x: nd1, wind_est_y: nd1, wind_mean_x: nd1, wind_mean_y: nd1, foot_start_time: nd1,
+                wind_gust: nd1, path_length: nd1, max_heel: nd1,
                 boat: nd2, wind_par: nd2, omega: nd3, phase: nd3, limits: nd1,
                 settings: nd1, polar: nd2, design: ndi):
         for i in range(x.shape[0]):
-            if status[i] == 0:
+            if status[i] == RUNNING:
                 s = ti.Vector([x[i], y[i], vx[i], vy[i], alpha[i], alpha_dot[i], beta[i], beta_dot[i]])
                 gam, dlt = rudder[i], sail[i]
                 gam_cmd, dlt_cmd = rudder_cmd[i], sail_cmd[i]
-                m = mode[i]
-                side, n_tacks, n_gybes, zn, wear = tack_side[i], tacks[i], gybes[i], zone[i], wearing[i]
-                last_turn = last_tack_time[i]
-                est = vec2(wind_est_x[i], wind_est_y[i])
-                mean_wind = vec2(wind_mean_x[i], wind_mean_y[i])
-                tgt = vec2(target_x[i], target_y[i])
+                orders = ap["Orders"](mode=mode[i], target=vec2(target_x[i], target_y[i]),
+                                      arrival_radius=arrival_radius[i], heading_setpoint=heading_setpoint[i],
+                                      design=design[i])
+                mem = ap["Memory"](side=tack_side[i], tacks=tacks[i], gybes=gybes[i], zone=zone[i], wearing=wearing[i],
+                                   last_tack_time=last_tack_time[i], wind_est=vec2(wind_est_x[i], wind_est_y[i]),
+                                   wind_mean=vec2(wind_mean_x[i], wind_mean_y[i]),
+                                   foot_start_time=foot_start_time[i], wind_gust=wind_gust[i])
                 path, heel_max = path_length[i], max_heel[i]
-                foot_start, gust = foot_start_time[i], wind_gust[i]
-                d = design[i]
-                gain = ti.min(1.0, dt / settings[S["wind_time_constant"]])
-                slow = ti.min(1.0, dt / settings[S["mean_wind_time_constant"]])
+                masthead = boat[i, C["masthead_height"]]
                 cs0, sn0 = half_step_rotors(i, 0, dt, omega)
                 cs1, sn1 = half_step_rotors(i, 1, dt, omega)
                 t0 = step0 * dt
@@ -258,161 +215,9 @@ def _build_kernels():
                         s0, c0 = load_phases(i, 0, t, omega, phase)
                         s1, c1 = load_phases(i, 1, t, omega, phase)
                     w0 = wind_from_sums(i, wind_par, s0.sum(), s1.sum())
-                    if m != 0:
-                        # instruments: masthead apparent wind (hull frame), then the wind triangle
-                        vel = vec2(s[2], s[3])
-                        aw = rot(w0 - vel, -s[4])
-                        aw[1] -= boat[i, C["masthead_height"]] * s[7]
-                        tw = rot(aw, s[4]) + vel
-                        if est[0] == 0.0 and est[1] == 0.0:  # no estimate yet
-                            est = tw
-                            mean_wind = tw
-                            gust = GUST_START
-                        else:
-                            est += gain * (tw - est)
-                            mean_wind += slow * (tw - mean_wind)
-                            gust += slow * ((est - mean_wind).norm() / mean_wind.norm() - gust)
-                        heading = heading_setpoint[i]
-                        if m == 2:
-                            wind_from = ti.atan2(-est[1], -est[0])
-                            tws = est.norm()
-                            to_target = tgt - vec2(s[0], s[1])
-                            dist = to_target.norm()
-                            bearing = ti.atan2(to_target[1], to_target[0])
-                            r = wrap(bearing - wind_from)
-                            beat = polar_angle(d, polar, 0, tws)
-                            run = polar_angle(d, polar, NW, tws)
-                            hyst = settings[S["tack_hysteresis"]]
-                            new_zone = 0
-                            was_shooting = zn == 3
-                            if was_shooting:
-                                zn = 1  # a shoot is part of a beat for the zone rules
-                            lay = ti.max(polar_angle(d, polar, COURSE_COL, tws), beat)
-                            if zn == 1:
-                                new_zone = 1 if ti.abs(r) < lay + hyst else 0
-                            elif zn == 2:
-                                new_zone = 2 if ti.abs(r) > run - hyst else 0
-                            else:
-                                if ti.abs(r) < lay:
-                                    new_zone = 1
-                                elif ti.abs(r) > run:
-                                    new_zone = 2
-                            if new_zone == 2 and dist < settings[S["final_approach"]]:
-                                new_zone = 0  # close to the target: straight at it
-                            entering = new_zone != zn and new_zone != 0
-                            if entering:
-                                side = 1 if wrap(s[4] - wind_from) >= 0.0 else -1
-                            angle = beat if new_zone == 1 else run
-                            other = -side * r
-                            on_layline = False
-                            if new_zone == 1:
-                                # headed: the wind has turned toward the bow, away from its slow mean
-                                header = side * wrap(wind_from - ti.atan2(-mean_wind[1], -mean_wind[0]))
-                                on_layline = (other >= lay - hyst
-                                              or dist * ti.sin(other) >= settings[S["beat_corridor"]]
-                                              or (header >= settings[S["header_tack"]]
-                                                  * ti.max(1.0, settings[S["header_full_wind"]] / tws)
-                                                  and tws <= settings[S["header_max_wind"]]))
-                            elif new_zone == 2:
-                                if other < 0.0:
-                                    other += 2.0 * PI
-                                on_layline = other <= angle + hyst
-                            speed = vel.norm()
-                            shooting = 0
-                            if new_zone == 1 and dist < settings[S["final_approach"]] and side * r > 0.0:
-                                # luff up and let the momentum carry the boat there (autopilot.numpy_autopilot)
-                                if was_shooting:
-                                    shooting = 1 if speed > SHOOT_END_SPEED else 0
-                                elif (dist <= settings[S["shoot_coast"]] * speed * speed
-                                      and dist * ti.cos(r) - arrival_radius[i]
-                                      <= settings[S["shoot_reach"]] * speed * speed):
-                                    shooting = 1
-                            if (new_zone != 0 and not entering and t - last_turn >= settings[S["min_tack_interval"]]
-                                    and on_layline and shooting == 0):
-                                side = -side
-                                last_turn = t
-                                if new_zone == 1:
-                                    n_tacks += 1
-                                    if settings[S["wear_instead_of_tack"]] > 0.5:
-                                        wear = -1 if wrap(wind_from + side * angle - s[4]) >= 0.0 else 1
-                                else:
-                                    n_gybes += 1
-                            pinned = 0
-                            if new_zone == 0:
-                                side = 1 if r >= 0.0 else -1
-                                course = s[4]
-                                if speed > 0.3:
-                                    course = ti.atan2(vel[1], vel[0])
-                                lim = settings[S["max_leeway_correction"]]
-                                heading = bearing + ti.min(ti.max(wrap(s[4] - course), -lim), lim)
-                                if dist >= settings[S["final_approach"]]:
-                                    # bank height on a tight reach (autopilot.AutopilotSettings.reach_margin)
-                                    short_by = ti.max(lay + settings[S["reach_margin"]] - ti.abs(r), 0.0)
-                                    heading -= (1.0 if r >= 0.0 else -1.0) * short_by
-                                twa = wrap(heading - wind_from)
-                                if ti.abs(twa) < beat:
-                                    heading = wind_from + (1.0 if twa >= 0.0 else -1.0) * beat
-                                    pinned = 1
-                            elif shooting == 1:
-                                heading = wind_from + side * settings[S["pinch_angle"]]
-                            else:
-                                heading = wind_from + side * angle
-                            cycling = (new_zone == 1 and shooting == 0 and wear == 0
-                                       and dist >= settings[S["final_approach"]]
-                                       and gust < settings[S["pinch_max_gust"]]
-                                       * ti.min(1.0, settings[S["pinch_wind_light"]] / tws)
-                                       and polar_angle(d, polar, CYCLE_COL, tws) >= 0.5)
-                            if cycling:
-                                # pinch and foot in steady wind (autopilot.AutopilotSettings.foot_angle)
-                                light, strong = settings[S["pinch_wind_light"]], settings[S["pinch_wind_strong"]]
-                                span = ti.max(strong - light, PINCH_WIND_SPAN_MIN)
-                                f = ti.min(ti.max((tws - light) / span, 0.0), 1.0)
-                                t_light = settings[S["pinch_time_light"]]
-                                pinch_time = t_light + f * (settings[S["pinch_time_strong"]] - t_light)
-                                cycle_phase = t - foot_start
-                                if cycle_phase >= settings[S["foot_time"]] + pinch_time:
-                                    foot_start = t
-                                    cycle_phase = 0.0
-                                if cycle_phase >= settings[S["foot_time"]]:
-                                    a_light = settings[S["pinch_angle_light"]]
-                                    heading = wind_from + side * (a_light + f * (settings[S["pinch_angle_strong"]]
-                                                                                 - a_light))
-                                else:
-                                    heading = wind_from + side * settings[S["foot_angle"]]
-                            else:
-                                foot_start = t
-                            zn = 3 if shooting == 1 else new_zone
-                            if wear == 0 and settings[S["wear_instead_of_tack"]] > 0.5:
-                                # a big turn whose short way crosses head to wind goes round through downwind
-                                short = wrap(heading - s[4])
-                                twa_now = wrap(s[4] - wind_from)
-                                if twa_now * (twa_now + short) < 0.0 and ti.abs(short) > PI / 2.0:
-                                    wear = -1 if short >= 0.0 else 1
-                            twa_h = wrap(s[4] - wind_from)
-                            mag = table_sail(d, polar, tws, ti.abs(twa_h))
-                            if new_zone == 1 or pinned == 1:
-                                mag = polar_angle(d, polar, 2 * NW, tws)
-                            elif new_zone == 2:
-                                mag = polar_angle(d, polar, 3 * NW, tws)
-                            if wear != 0 and ti.abs(twa_h) > PI / 2.0 and tws >= settings[S["wear_centre_wind"]]:
-                                mag = 0.0  # strong wind: the sail crosses dead downwind on the centre line
-                            heel_limit = settings[S["pinch_heel_limit"]] if cycling else settings[S["heel_limit"]]
-                            mag += settings[S["heel_ease"]] * ti.max(ti.abs(s[6]) - heel_limit, 0.0)
-                            mag = ti.min(mag, limits[1])
-                            dlt_cmd = -mag if twa_h >= 0.0 else mag
-                        leeway = 0.0
-                        if vel.norm() > 0.3:
-                            leeway = wrap(ti.atan2(vel[1], vel[0]) - s[4])
-                        err = wrap(heading - s[4])
-                        if wear != 0:
-                            if ti.abs(err) < WEAR_END or m != 2:
-                                wear = 0
-                            else:
-                                # the long way round, in the chosen direction
-                                e = wear * (heading - s[4])
-                                err = wear * (e - 2.0 * PI * ti.floor(e / (2.0 * PI)))
-                        gam_cmd = leeway - settings[S["k_p"]] * err + settings[S["k_d"]] * s[5]
-                        gam_cmd = ti.min(ti.max(gam_cmd, -limits[0]), limits[0])
+                    if orders.mode != MODE_MANUAL:
+                        mem, gam_cmd, dlt_cmd = ap["step"](mem, orders, s, w0, t, dt, gam_cmd, dlt_cmd, masthead,
+                                                           polar, settings, limits)
                     # actuators slew toward their commands, then hold through the step
                     gam += ti.min(ti.max(gam_cmd - gam, -limits[2] * dt), limits[2] * dt)
                     gam = ti.min(ti.max(gam, -limits[0]), limits[0])
@@ -437,30 +242,32 @@ def _build_kernels():
                             finite = 0
                     n += 1
                     if finite == 0:
-                        status[i] = 3
+                        status[i] = NONFINITE
                         stop_time[i] = t + dt
                         break
                     path += ti.sqrt((new[0] - s[0]) ** 2 + (new[1] - s[1]) ** 2)
                     s = new
                     heel_max = ti.max(heel_max, ti.abs(s[6]))
                     if ti.abs(s[6]) >= PI / 2.0:
-                        status[i] = 2
+                        status[i] = CAPSIZED
                         stop_time[i] = t + dt
                         break
-                    if m == 2 and (tgt - vec2(s[0], s[1])).norm() <= arrival_radius[i]:
-                        status[i] = 1
+                    to_target = orders.target - vec2(s[0], s[1])
+                    if orders.mode == MODE_TARGET and to_target.norm() <= orders.arrival_radius:
+                        status[i] = ARRIVED
                         stop_time[i] = t + dt
                         break
                 x[i], y[i], vx[i], vy[i] = s[0], s[1], s[2], s[3]
                 alpha[i], alpha_dot[i], beta[i], beta_dot[i] = s[4], s[5], s[6], s[7]
                 rudder[i], sail[i] = gam, dlt
                 rudder_cmd[i], sail_cmd[i] = gam_cmd, dlt_cmd
-                tack_side[i], tacks[i], gybes[i], zone[i], wearing[i] = side, n_tacks, n_gybes, zn, wear
-                last_tack_time[i] = last_turn
-                wind_est_x[i], wind_est_y[i] = est[0], est[1]
-                wind_mean_x[i], wind_mean_y[i] = mean_wind[0], mean_wind[1]
+                tack_side[i], tacks[i], gybes[i] = mem.side, mem.tacks, mem.gybes
+                zone[i], wearing[i] = mem.zone, mem.wearing
+                last_tack_time[i] = mem.last_tack_time
+                wind_est_x[i], wind_est_y[i] = mem.wind_est[0], mem.wind_est[1]
+                wind_mean_x[i], wind_mean_y[i] = mem.wind_mean[0], mem.wind_mean[1]
+                foot_start_time[i], wind_gust[i] = mem.foot_start_time, mem.wind_gust
                 path_length[i], max_heel[i] = path, heel_max
-                foot_start_time[i], wind_gust[i] = foot_start, gust
 
     @ti.kernel
     def wind_series(n_steps: ti.i32, dt: float, boat_index: ti.i32, wind_par: nd2, omega: nd3, phase: nd3,

@@ -1,0 +1,340 @@
+"""The autopilot's kernel form: ``ti.func``s that the Taichi engine's ``advance`` kernel calls for every boat
+at every step, between the wind evaluation and the actuator slew.
+
+The algorithm, and the numbering of its steps used below, is the module docstring of
+``taichi_sail.control.numpy_autopilot`` (the NumPy form, the oracle these functions are tested against lane
+by lane). Taichi is imported inside ``build_kernel_autopilot`` only, so importing this module needs no Taichi
+runtime; the engine builds the functions once per runtime, inside its own kernel builder.
+
+Per boat, the kernel keeps the autopilot's memory in a ``Memory`` struct (the ``MEMORY_*`` quantities of
+``settings``) and its orders in an ``Orders`` struct (``ORDER_*``), and calls ``step``.
+"""
+
+import math  # no "from __future__ import annotations": Taichi reads the ti.template() annotations as objects
+
+from .settings import (
+    BEAT_COLUMN,
+    BEAT_SAIL_COLUMN,
+    COURSE_COLUMN,
+    CYCLE_COLUMN,
+    GUST_START,
+    LEEWAY_MIN_SPEED,
+    MODE_TARGET,
+    N_TABLE_TWA,
+    PINCH_WIND_SPAN_MIN,
+    POLAR_WIND_SPEEDS,
+    POLAR_WIND_STEP,
+    RUN_COLUMN,
+    RUN_SAIL_COLUMN,
+    SAIL_COLUMN,
+    SETTING_INDEX,
+    SHOOT_END_SPEED,
+    TABLE_TWA_STEP_DEG,
+    WEAR_DONE,
+    ZONE_BEAT,
+    ZONE_DIRECT,
+    ZONE_RUN,
+    ZONE_SHOOT,
+)
+
+LIMIT_RUDDER_MAX, LIMIT_SAIL_MAX = 0, 1
+"""Indices of the rudder and sail travel, rad, in the engine's actuator-limit array (``ActuatorLimits.as_array``)."""
+
+
+def build_kernel_autopilot() -> dict:
+    """The autopilot's ``ti.func``s and struct types for the current Taichi runtime.
+
+    Returns a dict: ``Memory`` and ``Orders`` (struct types), ``step`` (one control step of one boat) and
+    the steps it is made of (``apparent_wind``, ``estimate_wind``, ``target_zone``, ``turn_due``,
+    ``shooting_on``, ``direct_heading``, ``pinch_and_foot``, ``sail_command``, ``rudder_command``).
+    """
+    import taichi as ti
+
+    vec2 = ti.math.vec2
+    PI = math.pi
+    S = SETTING_INDEX
+    NW = len(POLAR_WIND_SPEEDS)
+    W0 = POLAR_WIND_SPEEDS[0]
+    NA = N_TABLE_TWA
+    TWA_STEP = math.radians(TABLE_TWA_STEP_DEG)
+
+    Memory = ti.types.struct(side=ti.i32, tacks=ti.i32, gybes=ti.i32, zone=ti.i32, wearing=ti.i32,
+                             last_tack_time=float, wind_est=vec2, wind_mean=vec2, foot_start_time=float,
+                             wind_gust=float)
+    Orders = ti.types.struct(mode=ti.i32, target=vec2, arrival_radius=float, heading_setpoint=float, design=ti.i32)
+
+    @ti.func
+    def rot(v, phi):
+        """v R(phi) for a row vector v."""
+        c, s = ti.cos(phi), ti.sin(phi)
+        return vec2(v[0] * c - v[1] * s, v[0] * s + v[1] * c)
+
+    @ti.func
+    def wrap(a):
+        """a wrapped into [-pi, pi)."""
+        return a - 2.0 * PI * ti.floor((a + PI) / (2.0 * PI))
+
+    @ti.func
+    def sign_of(a):
+        """+1.0 for a >= 0, else -1.0."""
+        return 1.0 if a >= 0.0 else -1.0
+
+    @ti.func
+    def polar_angle(d, polar: ti.template(), column0, tws):
+        """Linear interpolation, over the evenly spaced POLAR_WIND_SPEEDS (clamped), of design d's per-speed
+        quantity starting at ``column0`` of the polar table."""
+        u = ti.min(ti.max((tws - W0) / POLAR_WIND_STEP, 0.0), NW - 1.0)
+        j = ti.min(ti.cast(ti.floor(u), ti.i32), NW - 2)
+        f = u - j
+        return polar[d, column0 + j] + f * (polar[d, column0 + j + 1] - polar[d, column0 + j])
+
+    @ti.func
+    def table_sail(d, polar: ti.template(), tws, twa_abs):
+        """Bilinear read of design d's sail table at (wind speed m/s, |true wind angle| rad), |delta| rad."""
+        u = ti.min(ti.max((tws - W0) / POLAR_WIND_STEP, 0.0), NW - 1.0)
+        j = ti.min(ti.cast(ti.floor(u), ti.i32), NW - 2)
+        f = u - j
+        v = ti.min(ti.max(twa_abs / TWA_STEP, 0.0), NA - 1.0)
+        k = ti.min(ti.cast(ti.floor(v), ti.i32), NA - 2)
+        g = v - k
+        c0 = SAIL_COLUMN + j * NA + k
+        c1 = c0 + NA
+        lo = polar[d, c0] + g * (polar[d, c0 + 1] - polar[d, c0])
+        hi = polar[d, c1] + g * (polar[d, c1 + 1] - polar[d, c1])
+        return lo + f * (hi - lo)
+
+    @ti.func
+    def apparent_wind(wind, s, masthead_height):
+        """The instrument: apparent wind at the masthead, hull frame, m/s, from the true wind (world) and the
+        state s = [x, y, vx, vy, alpha, alpha_dot, beta, beta_dot]."""
+        aw = rot(wind - vec2(s[2], s[3]), -s[4])
+        aw[1] -= masthead_height * s[7]
+        return aw
+
+    @ti.func
+    def estimate_wind(mem, aw, s, dt, settings: ti.template()):
+        """Steps 1 and 1b: the true wind from the wind triangle, filtered; its slow mean; the gust level."""
+        tw = rot(aw, s[4]) + vec2(s[2], s[3])
+        gain = ti.min(1.0, dt / settings[S["wind_time_constant"]])
+        slow = ti.min(1.0, dt / settings[S["mean_wind_time_constant"]])
+        if mem.wind_est[0] == 0.0 and mem.wind_est[1] == 0.0:  # no estimate yet (true wind is never 0)
+            mem.wind_est = tw
+            mem.wind_mean = tw
+            mem.wind_gust = GUST_START
+        else:
+            mem.wind_est += gain * (tw - mem.wind_est)
+            mem.wind_mean += slow * (tw - mem.wind_mean)
+            mem.wind_gust += slow * ((mem.wind_est - mem.wind_mean).norm() / mem.wind_mean.norm() - mem.wind_gust)
+        return mem
+
+    @ti.func
+    def target_zone(zone, r_abs, lay, run, dist, settings: ti.template()):
+        """Step 3: the zone for a target at |r| from the wind, ``dist`` m away, given the last zone (hysteresis)."""
+        hyst = settings[S["tack_hysteresis"]]
+        new_zone = ZONE_DIRECT
+        if zone == ZONE_BEAT:
+            new_zone = ZONE_BEAT if r_abs < lay + hyst else ZONE_DIRECT
+        elif zone == ZONE_RUN:
+            new_zone = ZONE_RUN if r_abs > run - hyst else ZONE_DIRECT
+        else:
+            if r_abs < lay:
+                new_zone = ZONE_BEAT
+            elif r_abs > run:
+                new_zone = ZONE_RUN
+        if new_zone == ZONE_RUN and dist < settings[S["final_approach"]]:
+            new_zone = ZONE_DIRECT  # close to the target: straight at it
+        return new_zone
+
+    @ti.func
+    def turn_due(zone, side, r, dist, lay, angle, wind_from, wind_mean, tws, settings: ti.template()):
+        """Step 3: whether a beat should tack (the other tack's layline, the corridor, a header) or a run gybe
+        (the mirrored layline)."""
+        hyst = settings[S["tack_hysteresis"]]
+        other = -side * r  # the target's angle from the wind on the other side
+        due = False
+        if zone == ZONE_BEAT:
+            # headed: the wind has turned toward the bow, away from its slow mean
+            header = side * wrap(wind_from - ti.atan2(-wind_mean[1], -wind_mean[0]))
+            due = (other >= lay - hyst
+                   or dist * ti.sin(other) >= settings[S["beat_corridor"]]
+                   or (header >= settings[S["header_tack"]] * ti.max(1.0, settings[S["header_full_wind"]] / tws)
+                       and tws <= settings[S["header_max_wind"]]))
+        elif zone == ZONE_RUN:
+            if other < 0.0:
+                other += 2.0 * PI
+            due = other <= angle + hyst
+        return due
+
+    @ti.func
+    def shooting_on(zone, was_shooting, dist, side, r, speed, arrival_radius, settings: ti.template()):
+        """Step 3, shooting: 1 while a close target on this side, just to windward, is shot (luffing up and
+        letting the momentum carry the boat there), else 0."""
+        shooting = 0
+        if zone == ZONE_BEAT and dist < settings[S["final_approach"]] and side * r > 0.0:
+            if was_shooting:
+                shooting = 1 if speed > SHOOT_END_SPEED else 0
+            elif (dist <= settings[S["shoot_coast"]] * speed * speed
+                  and dist * ti.cos(r) - arrival_radius <= settings[S["shoot_reach"]] * speed * speed):
+                shooting = 1
+        return shooting
+
+    @ti.func
+    def direct_heading(bearing, s, speed, dist, r, lay, beat, wind_from, settings: ti.template()):
+        """Step 3, straight at the target: the course over ground on the bearing (leeway made good), height
+        banked on a tight reach, never above the beat angle. Returns (heading rad, 1 if pinned at the beat angle)."""
+        course = s[4]
+        if speed > LEEWAY_MIN_SPEED:
+            course = ti.atan2(s[3], s[2])
+        lim = settings[S["max_leeway_correction"]]
+        heading = bearing + ti.min(ti.max(wrap(s[4] - course), -lim), lim)
+        if dist >= settings[S["final_approach"]]:
+            short_by = ti.max(lay + settings[S["reach_margin"]] - ti.abs(r), 0.0)
+            heading -= sign_of(r) * short_by
+        twa = wrap(heading - wind_from)
+        pinned = 0
+        if ti.abs(twa) < beat:
+            heading = wind_from + sign_of(twa) * beat
+            pinned = 1
+        return heading, pinned
+
+    @ti.func
+    def pinch_and_foot(heading, zone, shooting, wearing, dist, mem, tws, wind_from, t, d, polar: ti.template(),
+                       settings: ti.template()):
+        """Step 3, pinch and foot on a beat in steady wind. Returns (heading rad, the foot's start time s,
+        whether the cycle runs)."""
+        foot_start = mem.foot_start_time
+        cycling = (zone == ZONE_BEAT and shooting == 0 and wearing == 0
+                   and dist >= settings[S["final_approach"]]
+                   and mem.wind_gust
+                   < settings[S["pinch_max_gust"]] * ti.min(1.0, settings[S["pinch_wind_light"]] / tws)
+                   and polar_angle(d, polar, CYCLE_COLUMN, tws) >= 0.5)
+        if cycling:
+            light, strong = settings[S["pinch_wind_light"]], settings[S["pinch_wind_strong"]]
+            f = ti.min(ti.max((tws - light) / ti.max(strong - light, PINCH_WIND_SPAN_MIN), 0.0), 1.0)
+            t_light = settings[S["pinch_time_light"]]
+            pinch_time = t_light + f * (settings[S["pinch_time_strong"]] - t_light)
+            cycle_phase = t - foot_start
+            if cycle_phase >= settings[S["foot_time"]] + pinch_time:
+                foot_start = t
+                cycle_phase = 0.0
+            if cycle_phase >= settings[S["foot_time"]]:
+                a_light = settings[S["pinch_angle_light"]]
+                heading = wind_from + mem.side * (a_light + f * (settings[S["pinch_angle_strong"]] - a_light))
+            else:
+                heading = wind_from + mem.side * settings[S["foot_angle"]]
+        else:
+            foot_start = t
+        return heading, foot_start, cycling
+
+    @ti.func
+    def sail_command(s, zone, pinned, cycling, wearing, tws, wind_from, d, polar: ti.template(),
+                     settings: ti.template(), limits: ti.template()):
+        """Step 5: the sail from the polar at the estimated wind, to leeward, eased for heel; rad."""
+        twa_h = wrap(s[4] - wind_from)
+        mag = table_sail(d, polar, tws, ti.abs(twa_h))
+        if zone == ZONE_BEAT or pinned == 1:
+            mag = polar_angle(d, polar, BEAT_SAIL_COLUMN, tws)
+        elif zone == ZONE_RUN:
+            mag = polar_angle(d, polar, RUN_SAIL_COLUMN, tws)
+        if wearing != 0 and ti.abs(twa_h) > PI / 2.0 and tws >= settings[S["wear_centre_wind"]]:
+            mag = 0.0  # strong wind: the sail crosses dead downwind on the centre line
+        heel_limit = settings[S["pinch_heel_limit"]] if cycling else settings[S["heel_limit"]]
+        mag += settings[S["heel_ease"]] * ti.max(ti.abs(s[6]) - heel_limit, 0.0)
+        mag = ti.min(mag, limits[LIMIT_SAIL_MAX])
+        return -mag if twa_h >= 0.0 else mag
+
+    @ti.func
+    def rudder_command(s, heading, wearing, mode, settings: ti.template(), limits: ti.template()):
+        """Step 4: leeway feed-forward plus PD on the heading error, the long way round while wearing.
+        Returns (rudder command rad, the wearing direction, 0 once the wear is done)."""
+        vel = vec2(s[2], s[3])
+        leeway = 0.0
+        if vel.norm() > LEEWAY_MIN_SPEED:
+            leeway = wrap(ti.atan2(vel[1], vel[0]) - s[4])
+        err = wrap(heading - s[4])
+        if wearing != 0:
+            if ti.abs(err) < WEAR_DONE or mode != MODE_TARGET:
+                wearing = 0
+            else:
+                e = wearing * (heading - s[4])  # the long way round, in the chosen direction
+                err = wearing * (e - 2.0 * PI * ti.floor(e / (2.0 * PI)))
+        rudder = leeway - settings[S["k_p"]] * err + settings[S["k_d"]] * s[5]
+        return ti.min(ti.max(rudder, -limits[LIMIT_RUDDER_MAX]), limits[LIMIT_RUDDER_MAX]), wearing
+
+    @ti.func
+    def steer_to_target(mem, orders, s, t, tws, wind_from, polar: ti.template(), settings: ti.template(),
+                        limits: ti.template()):
+        """Steps 2, 3 and 5 for a boat in MODE_TARGET. Returns (memory, heading rad, sail command rad)."""
+        d = orders.design
+        vel = vec2(s[2], s[3])
+        to_target = orders.target - vec2(s[0], s[1])
+        dist = to_target.norm()
+        bearing = ti.atan2(to_target[1], to_target[0])
+        r = wrap(bearing - wind_from)
+        beat = polar_angle(d, polar, BEAT_COLUMN, tws)
+        run = polar_angle(d, polar, RUN_COLUMN, tws)
+        lay = ti.max(polar_angle(d, polar, COURSE_COLUMN, tws), beat)
+        was_shooting = mem.zone == ZONE_SHOOT
+        zone = ZONE_BEAT if was_shooting else mem.zone  # a shoot is part of a beat for the zone rules
+        new_zone = target_zone(zone, ti.abs(r), lay, run, dist, settings)
+        entering = new_zone != zone and new_zone != ZONE_DIRECT
+        if entering:
+            mem.side = 1 if wrap(s[4] - wind_from) >= 0.0 else -1
+        angle = beat if new_zone == ZONE_BEAT else run
+        due = turn_due(new_zone, mem.side, r, dist, lay, angle, wind_from, mem.wind_mean, tws, settings)
+        shooting = shooting_on(new_zone, was_shooting, dist, mem.side, r, vel.norm(), orders.arrival_radius,
+                               settings)
+        if (new_zone != ZONE_DIRECT and not entering and t - mem.last_tack_time >= settings[S["min_tack_interval"]]
+                and due and shooting == 0):
+            mem.side = -mem.side
+            mem.last_tack_time = t
+            if new_zone == ZONE_BEAT:
+                mem.tacks += 1
+                if settings[S["wear_instead_of_tack"]] > 0.5:
+                    # change tack the long way round, through downwind: this boat stalls head to wind
+                    mem.wearing = -1 if wrap(wind_from + mem.side * angle - s[4]) >= 0.0 else 1
+            else:
+                mem.gybes += 1
+        pinned = 0
+        heading = 0.0
+        if new_zone == ZONE_DIRECT:
+            mem.side = 1 if r >= 0.0 else -1
+            heading, pinned = direct_heading(bearing, s, vel.norm(), dist, r, lay, beat, wind_from, settings)
+        elif shooting == 1:
+            heading = wind_from + mem.side * settings[S["pinch_angle"]]
+        else:
+            heading = wind_from + mem.side * angle
+        heading, foot_start, cycling = pinch_and_foot(heading, new_zone, shooting, mem.wearing, dist, mem, tws,
+                                                      wind_from, t, d, polar, settings)
+        mem.foot_start_time = foot_start
+        mem.zone = ZONE_SHOOT if shooting == 1 else new_zone
+        if mem.wearing == 0 and settings[S["wear_instead_of_tack"]] > 0.5:
+            # a big turn whose short way crosses head to wind goes round through downwind
+            short = wrap(heading - s[4])
+            twa_now = wrap(s[4] - wind_from)
+            if twa_now * (twa_now + short) < 0.0 and ti.abs(short) > PI / 2.0:
+                mem.wearing = -1 if short >= 0.0 else 1
+        sail = sail_command(s, new_zone, pinned, cycling, mem.wearing, tws, wind_from, d, polar, settings, limits)
+        return mem, heading, sail
+
+    @ti.func
+    def step(mem, orders, s, wind, t, dt, rudder_cmd, sail_cmd, masthead_height, polar: ti.template(),
+             settings: ti.template(), limits: ti.template()):
+        """One control step of one boat not in MODE_MANUAL, from its instruments (the state and the
+        masthead apparent wind). Returns (memory, rudder command rad, sail command rad); MODE_HEADING leaves
+        the sail command as it is."""
+        aw = apparent_wind(wind, s, masthead_height)
+        mem = estimate_wind(mem, aw, s, dt, settings)
+        heading = orders.heading_setpoint
+        if orders.mode == MODE_TARGET:
+            wind_from = ti.atan2(-mem.wind_est[1], -mem.wind_est[0])
+            tws = mem.wind_est.norm()
+            mem, heading, sail_cmd = steer_to_target(mem, orders, s, t, tws, wind_from, polar, settings, limits)
+        rudder_cmd, wearing = rudder_command(s, heading, mem.wearing, orders.mode, settings, limits)
+        mem.wearing = wearing
+        return mem, rudder_cmd, sail_cmd
+
+    return {"Memory": Memory, "Orders": Orders, "step": step, "apparent_wind": apparent_wind,
+            "estimate_wind": estimate_wind, "target_zone": target_zone, "turn_due": turn_due,
+            "shooting_on": shooting_on, "direct_heading": direct_heading, "pinch_and_foot": pinch_and_foot,
+            "sail_command": sail_command, "rudder_command": rudder_command, "steer_to_target": steer_to_target}
