@@ -1,6 +1,6 @@
 """``estimate-eval``: Monte-Carlo evaluation of the wind estimators against the engine's truth.
 
-For each suite (``goal``: wind 8 / 1 / 0.2 as the issue's goals say; ``sweep``: each run's
+For each suite (``goal``: wind 8 / 1 / 0.2, where the estimators have accuracy goals; ``sweep``: each run's
 wind drawn from the seed's ranges, mu_v in [4, 12], sigma_v in [0, 3], sigma_theta in
 [0, pi/4]) and each scenario, ``runs`` boats are sailed as one ensemble, their sensors
 simulated with seeded noise, and every estimator and baseline run on each boat's readings
@@ -30,7 +30,7 @@ from .ukf import DynamicsUKF, MastheadUKF, Tuning
 
 GOAL_WIND = WindParams(8.0, 1.0, 0.2)
 SETTLE = {"masthead": 30.0, "dynamics": 300.0, "raw_triangle": 30.0, "lowpass_triangle": 30.0, "prior": 300.0}
-"""Settling time per estimator, s: the issue's 30 s with the masthead sensor, 5 minutes without."""
+"""Settling time per estimator, s: 30 s with the masthead sensor, 5 minutes without (the goals)."""
 MIN_SCORED = 60.0
 """Runs shorter than settle + this (s) are scored after half their length instead (quick size)."""
 
@@ -301,7 +301,7 @@ def _pool(rows, suite, estimator, scenarios=None):
 
 
 def check_goals(results: dict) -> list[dict]:
-    """The issue's goals, each with the measured figures and whether it was met."""
+    """The accuracy goals (docs/estimation.md), each with the measured figures and whether it was met."""
     rows = results["rows"]
     goals = []
     m = _pool(rows, "goal", "masthead")

@@ -7,7 +7,7 @@ boat from ``Ensemble.wind_at``.
 
 The boats are sailed by a small helmsman of this module (heading hold, sail trim to the
 apparent wind, tacks on a timer), or, for the passage, by the engine's own autopilot
-(``ens.set_autopilot``) where the engine has one. The helmsman reads the true state and
+(``ens.set_autopilot``). The helmsman reads the true state and
 true wind: it is part of the simulated world, not of the estimator.
 """
 
@@ -34,7 +34,7 @@ i.e. pi - 2.6 ~ 0.54 rad between the apparent wind and the chord."""
 TACK_BUILD_TWA = math.radians(100.0)
 TACK_BUILD_S = 10.0
 """Before a tack the helmsman bears away to this true-wind angle for this long: from
-close-hauled (1 to 2 m/s) the seed's boat stalls head to wind; at 4 to 6 m/s it comes
+close-hauled (1 to 2 m/s) the boat stalls head to wind; at 4 to 6 m/s it comes
 through (a boat that still stalls falls off and comes round the other way: a side change
 all the same)."""
 
@@ -69,7 +69,7 @@ SCENARIOS = {
     "run": Scenario("run", "heading", twa=math.radians(170.0),
                     description="running 170 deg off the mean wind, sail out"),
     "passage": Scenario("passage", "passage", target=(400.0, 300.0),
-                        description="the engine's autopilot (issue 3) sails for (400, 300) m, upwind of the "
+                        description="the engine's autopilot sails for (400, 300) m, upwind of the "
                                     "start: it beats (its tack attempts fall back); records end at arrival"),
 }
 
@@ -138,24 +138,13 @@ class Helmsman:
         return self.sail_side * np.clip(np.abs(awa) - SAIL_ATTACK, 0.0, math.pi / 2.0)
 
 
-def _has_autopilot(ens) -> bool:
-    """True when the engine has a working autopilot (the lead's issue 3)."""
-    if not callable(getattr(ens, "set_autopilot", None)):
-        return False
-    try:
-        ens.get("tacks")
-    except (KeyError, ValueError, AttributeError):
-        return False
-    return True
-
-
 def simulate(scenario: Scenario | str, n_runs: int, duration: float, seed: int = 0,
              boats: BoatParams | list | None = None, winds: WindParams | list | None = None,
-             engine: str = "taichi", use_autopilot: bool | None = None) -> Truth:
+             engine: str = "taichi") -> Truth:
     """Sail ``n_runs`` boats (one ensemble, each lane its own wind from ``seed``) and record the truth.
 
     ``engine`` is 'taichi' (needs ``taichi_sail.engines.runtime.init`` first) or 'numpy'.
-    ``use_autopilot`` (passage only): None uses the engine's autopilot if it has one.
+    The passage is sailed by the engine's autopilot, the other scenarios by the ``Helmsman``.
     """
     if isinstance(scenario, str):
         if scenario not in SCENARIOS:
@@ -176,11 +165,8 @@ def simulate(scenario: Scenario | str, n_runs: int, duration: float, seed: int =
     last_tack = np.zeros(n_runs)
     phase = np.zeros(n_runs)  # beat: 0 sailing, 1 building speed, 2 turning
     phase_t = np.zeros(n_runs)
-    autopilot = False
     if scenario.mode == "passage":
-        autopilot = _has_autopilot(ens) if use_autopilot is None else use_autopilot
-        if autopilot:
-            ens.set_autopilot(True, scenario.target[0], scenario.target[1])
+        ens.set_autopilot(True, scenario.target[0], scenario.target[1])
     out_state = np.empty((n_runs, n_t, 8))
     out_rudder = np.empty((n_runs, n_t))
     out_sail = np.empty((n_runs, n_t))
@@ -218,9 +204,7 @@ def simulate(scenario: Scenario | str, n_runs: int, duration: float, seed: int =
             side = np.where(stalled, actual, side)
             heading = np.where(stalled, from_dir - side * scenario.twa, heading)
         else:
-            heading = None
-            if not autopilot:
-                heading, side, _ = _passage_heading(state, from_dir, scenario.target, side)
+            heading = None  # the autopilot steers
         if heading is not None:
             rudder = helm.rudder(state, heading)
             if scenario.mode == "beat":  # helm hard over through the tack
@@ -233,22 +217,6 @@ def simulate(scenario: Scenario | str, n_runs: int, duration: float, seed: int =
     t = np.arange(n_t) * RECORD_STEPS * setup.dt
     return Truth(t, out_state, out_rudder, out_sail, out_wind, out_status, scenario.name,
                  list(setup.designs), [WindParams(*w) for w in setup.wind], tacks)
-
-
-def _passage_heading(state, from_dir, target, side, margin=math.radians(10.0)):
-    """Head for the target; when it lies within CLOSE_HAULED_TWA of the wind, beat,
-    tacking when the target has moved ``margin`` past the wind to the other side."""
-    bearing = np.arctan2(target[1] - state[:, 1], target[0] - state[:, 0])
-    off = wrap(bearing - from_dir)  # > 0: target to the left of the wind
-    upwind = np.abs(off) < CLOSE_HAULED_TWA
-    # side +1 sails heading from_dir - twa (to the right of the wind)
-    want = np.where(off > margin, -1.0, np.where(off < -margin, 1.0, side))
-    new_side = np.where(upwind, want, side)
-    n_new = (upwind & (new_side != side)).astype(int)
-    heading = np.where(upwind, from_dir - new_side * CLOSE_HAULED_TWA, bearing)
-    arrived = np.hypot(target[0] - state[:, 0], target[1] - state[:, 1]) < 10.0
-    heading = np.where(arrived, state[:, 4], heading)
-    return heading, new_side, n_new
 
 
 def side_changes(state: np.ndarray, wind: np.ndarray, hold: int = 50) -> np.ndarray:

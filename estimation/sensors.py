@@ -43,7 +43,7 @@ def masthead_height(boat: BoatParams) -> float:
 
 @dataclass(frozen=True)
 class SensorNoise:
-    """Noise levels (1 sigma, SI) and rates (Hz) of the simulated sensors; issue-5 defaults."""
+    """Noise levels (1 sigma, SI) and rates (Hz) of the simulated sensors (docs/estimation.md, "Sensors")."""
 
     gnss_pos: float = 1.5
     gnss_vel: float = 0.1

@@ -4,7 +4,8 @@ import json
 
 import pytest
 
-from taichi_sail.analysis.bench import format_table, sizes_type
+from taichi_sail.analysis.bench import format_table
+from taichi_sail.cli.bench import sizes_type
 from taichi_sail.cli.main import main
 
 

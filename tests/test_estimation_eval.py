@@ -1,5 +1,5 @@
 """estimate-eval: scenarios sailed through the engines, the quick evaluation against
-looser bounds than the issue's goals, determinism, and the command's refusals."""
+looser bounds than the accuracy goals, determinism, and the command's refusals."""
 
 import json
 import math
@@ -72,7 +72,7 @@ def test_quick_evaluation_command(ti_cpu, tmp_path, capsys):
     assert len(rows) == 10
     for name in ("beam_reach", "close_hauled"):
         m, d, lp = rows[name, "masthead"], rows[name, "dynamics"], rows[name, "lowpass_triangle"]
-        # looser than the issue's goals: 2 runs of 60 s, 30 s settling for both filters
+        # looser than the accuracy goals: 2 runs of 60 s, 30 s settling for both filters
         assert m["speed_rmse"] < 0.3 and m["dir_rmse_deg"] < 3.0
         assert d["speed_rmse"] < 1.0 and d["dir_rmse_deg"] < 8.0
         assert m["speed_rmse"] < lp["speed_rmse"] and m["dir_rmse_deg"] < lp["dir_rmse_deg"]

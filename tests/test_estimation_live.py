@@ -52,7 +52,7 @@ def telemetry(mav, k, t, s, w):
 
 
 def test_conversions_agree_with_the_bridge_frames():
-    frames = pytest.importorskip("bridge.frames")
+    from bridge import frames
     from estimation.mavlink_io import alpha_from_yaw
 
     for alpha in np.linspace(-3.1, 3.1, 13):
@@ -189,7 +189,7 @@ def test_estimate_live_refuses_a_bad_link():
 
 @pytest.mark.slow
 def test_estimate_live_against_the_bridge():
-    testing = pytest.importorskip("bridge.testing")
+    from bridge import testing
     bridge = testing.BridgeProcess("--speedup", "4", "--no-gcs-failsafe", "--seed", "3")
     try:
         proc = _start_live(f"tcp:127.0.0.1:{bridge.tcp_port}", "--duration", "100")

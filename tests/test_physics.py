@@ -227,6 +227,8 @@ def test_arg_and_wave_drag_edge_cases():
     assert arg(-1.0, 0.0) == pytest.approx(math.pi)
     assert arg(0.0, -2.0) == pytest.approx(-math.pi / 2)
     assert wave_drag_factor(0.0) == 0.0
+    with np.errstate(all="raise"):  # a subnormal speed is 0 drag, computed without overflow
+        assert wave_drag_factor(5e-300) == 0.0 and wave_drag_factor(0.0366) == 0.0
     assert wave_drag_factor(0.3) == pytest.approx(2e4 * math.exp(-1 / 0.09 - 3.6), rel=1e-14)
     # a state with the apparent wind exactly astern of the sail chord gives finite forces
     s = np.array([[0, 0, 0, 0, 0, 0, 0, 0]])
@@ -267,9 +269,6 @@ sails = st.floats(-math.pi / 2, math.pi / 2)
 winds = st.tuples(st.one_of(st.just(0.0), st.floats(1e-6, 30)), st.floats(-math.pi, math.pi))
 
 
-# physics.wave_drag_factor computes 1/x^2 for subnormal speeds (Hypothesis finds 5e-300 m/s): the result
-# is the right 0, but NumPy warns; reported to the lead rather than hidden in the core
-@pytest.mark.filterwarnings("ignore:divide by zero:RuntimeWarning", "ignore:overflow:RuntimeWarning")
 @settings(max_examples=300, deadline=None)
 @given(boat=boats, state=states, rudder=rudders, sail=sails, wind=winds)
 def test_property_derivative_is_finite_and_consistent(boat, state, rudder, sail, wind):

@@ -52,9 +52,6 @@ def test_views_bad_input_exits_2_without_traceback_and_writes_nothing(tmp_path, 
 def test_views_is_a_taichi_sail_subcommand():
     from taichi_sail.cli.main import build_parser
 
-    try:
-        parser = build_parser()
-    except ImportError as exc:  # another package's plug-in is broken; not this command's fault
-        pytest.skip(f"taichi-sail's parser does not build: {exc}")
+    parser = build_parser()
     args = parser.parse_args(["views", "--out", "x", "--length", "6"])
     assert args.length == 6.0 and args.func.__module__ == "taichi_sail.cli.views"

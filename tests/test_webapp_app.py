@@ -124,7 +124,7 @@ def test_websocket_session_sails_and_a_bad_setup_is_not_half_applied(server):
     from websockets.sync.client import connect
 
     ws_url = server.replace("http://", "ws://") + "/ws"
-    with connect(ws_url, open_timeout=10) as ws:
+    with connect(ws_url, open_timeout=10, max_queue=None) as ws:
         sid, first = open_session(ws)
         assert health(server)["sessions"] >= 1
 
@@ -169,7 +169,7 @@ def test_websocket_session_sails_and_a_bad_setup_is_not_half_applied(server):
         auto = httpx.post(f"{server}/api/sessions/{sid}/ensemble", timeout=60,
                           json={"ensemble_boats": 4, "ensemble_duration": 20, "ensemble_steering": "autopilot"})
         assert auto.status_code == 200 and auto.json()["steering_asked"] == "autopilot"
-        assert auto.json()["autopilot"] == first["autopilot_available"]
+        assert auto.json()["autopilot"] is True
         assert httpx.post(f"{server}/api/sessions/{sid}/ensemble", json={"ensemble_boats": 0}).status_code == 422
     assert wait_for(lambda: httpx.get(f"{server}/api/sessions/{sid}").status_code == 404, timeout=5)
     h = health(server)
@@ -361,10 +361,7 @@ def test_ensemble_panel_draws_the_fan_and_the_histogram(page):
 
 
 @pytest.mark.browser
-def test_autopilot_mode_steers_by_itself_or_says_it_is_not_there(page):
-    if page.is_disabled("#mode-autopilot"):
-        assert "manual only" in page.inner_text("#mode-note")
-        return
+def test_autopilot_mode_steers_by_itself(page):
     page.check("#mode-autopilot")
     page.wait_for_function("document.body.dataset.mode === 'autopilot'", timeout=5000)
     assert "autopilot angles:" in page.inner_text("#mode-note")
@@ -386,10 +383,9 @@ def test_autopilot_mode_steers_by_itself_or_says_it_is_not_there(page):
 def test_compute_polar_in_a_child_process_while_the_boat_keeps_sailing(server):
     from websockets.sync.client import connect
 
-    with connect(server.replace("http://", "ws://") + "/ws", open_timeout=10) as ws:
+    # the test reads no frames while it waits: an unbounded queue keeps the client answering pings
+    with connect(server.replace("http://", "ws://") + "/ws", open_timeout=10, max_queue=None) as ws:
         sid, first = open_session(ws)
-        if not first["autopilot_available"]:
-            pytest.skip("the engine has no autopilot yet")
         far = {"length": 6.5, "width_ratio": 0.33, "target_x": 0, "target_y": -950}  # still sailing at the end
         r = httpx.post(f"{server}/api/sessions/{sid}/setup", json=far)
         assert r.status_code == 200

@@ -58,25 +58,9 @@ def test_config_matches_the_parameter_ranges():
     assert [f["name"] for f in cfg["wind"]] == ["wind_mean", "wind_std", "wind_dir_std"]
 
 
-class NoAutopilotYet:
-    """An engine from before issue 3: command() only."""
-
-    def command(self, rudder=None, sail=None):
-        pass
-
-
-def test_pilot_adapter_falls_back_to_manual_without_set_autopilot():
-    pilot = Pilot(NoAutopilotYet())
-    assert not pilot.available and "set_autopilot" in pilot.reason
-    assert pilot.engage(True, (0.0, -100.0), 10.0) is False
-    assert pilot.tacks() is None
-
-
 def test_pilot_adapter_drives_the_engine_autopilot_where_it_exists():
     ens = NumpyEnsemble(EnsembleSetup.build(2))
     pilot = Pilot(ens)
-    if not pilot.available:
-        pytest.skip(f"the engine has no autopilot yet ({pilot.reason})")
     assert pilot.engage(True, (30.0, -120.0), 12.0) is True
     assert ens.get("target_x").tolist() == [30.0, 30.0] and ens.get("arrival_radius").tolist() == [12.0, 12.0]
     assert pilot.engage(False, (30.0, -120.0), 12.0) is False
@@ -118,8 +102,6 @@ def test_pilot_uses_a_cached_polar_and_never_computes_one():
 
     ens = NumpyEnsemble(EnsembleSetup.build(1))
     pilot = Pilot(ens)
-    if not pilot.available:
-        pytest.skip(f"the engine has no autopilot yet ({pilot.reason})")
     odd = BoatParams(length=5.123457, width_ratio=0.3111)  # a design nobody has a polar for
     t0 = time.perf_counter()
     note = pilot.load_polar(odd)
@@ -130,10 +112,7 @@ def test_pilot_uses_a_cached_polar_and_never_computes_one():
 def test_ui_is_a_taichi_sail_subcommand_with_its_defaults():
     from taichi_sail.cli.main import build_parser
 
-    try:
-        parser = build_parser()
-    except ImportError as exc:  # another package's plug-in is broken; not this command's fault
-        pytest.skip(f"taichi-sail's parser does not build: {exc}")
+    parser = build_parser()
     args = parser.parse_args(["ui"])
     assert (args.host, args.port, args.arch, args.precision) == ("127.0.0.1", 8000, "cpu", "f64")
     assert args.func.__module__ == "webapp.cli"

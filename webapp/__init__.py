@@ -1,4 +1,4 @@
-"""The browser app of taichi-sail (issue 6): ``taichi-sail ui`` serves a page to set up a boat
+"""The browser app of taichi-sail: ``taichi-sail ui`` serves a page to set up a boat
 (side and front views), sail it live on a top view, and run a small ensemble.
 
 ``server.create_app`` builds the Starlette app; ``sim`` keeps every Taichi call on one thread;

@@ -111,7 +111,7 @@ class Session:
         msg = {"type": "frame", "running": self.running, "status": snap["status"], "mode": snap["mode"],
                "speed": self.speed, "readouts": readouts, "top": top, "front": front,
                "rudder_cmd": snap["rudder_cmd"], "sail_cmd": snap["sail_cmd"], "tacks": snap["tacks"],
-               "autopilot_available": snap["autopilot_available"], "autopilot_note": snap["autopilot_note"]}
+               "autopilot_note": snap["autopilot_note"]}
         with contextlib.suppress(Exception):
             await self.ws.send_text(json.dumps(msg))
 
@@ -193,103 +193,95 @@ class Session:
             await self.sim.run(self.boat.close)
 
 
-def create_app(arch: str = "cpu", precision: str = "f64", sim: SimThread | None = None) -> Starlette:
-    """The app. ``sim``: a SimThread, perhaps already started (the CLI starts it first, so a bad
-    --arch is a plain error before the server listens); otherwise it starts at app start-up."""
-    sim = sim or SimThread(arch, precision)
-    sessions: dict[str, Session] = {}
+class Api:
+    """The HTTP and WebSocket handlers over one simulation thread and the open sessions."""
 
-    @contextlib.asynccontextmanager
-    async def lifespan(app):
-        app.state.taichi = sim.settings if sim.started else await sim.start()
-        yield
-        for s in list(sessions.values()):
-            await s.close()
-        sessions.clear()
-        sim.shutdown()
+    def __init__(self, sim: SimThread):
+        self.sim = sim
+        self.sessions: dict[str, Session] = {}
 
-    async def body(request: Request):
+    async def body(self, request: Request):
         try:
             return await request.json()
         except (json.JSONDecodeError, UnicodeDecodeError):
             raise Invalid({"request": "the request body is not JSON"}) from None
 
-    def invalid(exc: Invalid) -> JSONResponse:
+    def invalid(self, exc: Invalid) -> JSONResponse:
         return JSONResponse({"errors": exc.errors}, status_code=422)
 
-    def session_of(request: Request) -> Session | None:
-        return sessions.get(request.path_params["sid"])
+    def session_of(self, request: Request) -> Session | None:
+        return self.sessions.get(request.path_params["sid"])
 
-    async def index(request: Request):
+    async def index(self, request: Request):
         return FileResponse(STATIC / "index.html")
 
-    async def favicon(request: Request):
+    async def favicon(self, request: Request):
         return Response(status_code=204)
 
-    async def api_config(request: Request):
+    async def api_config(self, request: Request):
         return JSONResponse(config())
 
-    async def api_views(request: Request):
+    async def api_views(self, request: Request):
         try:
-            boat = parse_boat_only(await body(request))
+            boat = parse_boat_only(await self.body(request))
         except Invalid as exc:
-            return invalid(exc)
+            return self.invalid(exc)
         return JSONResponse({"side": views.side_view(boat, fixed_frame=True, width=560, height=380),
                              "front": views.front_view(boat, fixed_frame=True, width=260, height=380)})
 
-    async def api_session(request: Request):
-        s = session_of(request)
+    async def api_session(self, request: Request):
+        s = self.session_of(request)
         if s is None:
             return JSONResponse({"errors": {"session": "no such session"}}, 404)
         snap = s.last_snapshot or {}
         return JSONResponse({"session": s.id, "running": s.running, "t": snap.get("t"), "status": snap.get("status"),
                              "speed": s.speed, "mode": snap.get("mode")})
 
-    async def api_validate(request: Request):
+    async def api_validate(self, request: Request):
         try:
-            parse_setup(await body(request))
+            parse_setup(await self.body(request))
         except Invalid as exc:
-            return invalid(exc)
+            return self.invalid(exc)
         return JSONResponse({"ok": True})
 
-    async def api_setup(request: Request):
-        s = session_of(request)
+    async def api_setup(self, request: Request):
+        s = self.session_of(request)
         if s is None:
             return JSONResponse({"errors": {"session": "no such session (is the tab's socket open?)"}}, 404)
         try:
-            setup = parse_setup(await body(request))
+            setup = parse_setup(await self.body(request))
         except Invalid as exc:
-            return invalid(exc)
+            return self.invalid(exc)
         snap = await s.configure(setup)
-        return JSONResponse({"ok": True, "t": snap["t"], "autopilot_available": snap["autopilot_available"],
+        return JSONResponse({"ok": True, "t": snap["t"],
                              "side": views.side_view(setup.boat, fixed_frame=True, width=560, height=380)})
 
-    async def api_target(request: Request):
-        s = session_of(request)
+    async def api_target(self, request: Request):
+        s = self.session_of(request)
         if s is None:
             return JSONResponse({"errors": {"session": "no such session"}}, 404)
         try:
-            data = await body(request)
+            data = await self.body(request)
             errors: dict[str, str] = {}
             target = parse_target(data if isinstance(data, dict) else {}, errors)
             if errors:
                 raise Invalid(errors)
         except Invalid as exc:
-            return invalid(exc)
+            return self.invalid(exc)
         async with s.lock:
             await s.sim.run(s.boat.set_target, target)
             s.last_snapshot = await s.sim.run(s.boat.snapshot)
         await s.send_frame()
         return JSONResponse({"ok": True, "target": list(target)})
 
-    async def api_ensemble(request: Request):
-        s = session_of(request)
+    async def api_ensemble(self, request: Request):
+        s = self.session_of(request)
         if s is None:
             return JSONResponse({"errors": {"session": "no such session"}}, 404)
         try:
-            n, duration, steering = parse_ensemble(await body(request))
+            n, duration, steering = parse_ensemble(await self.body(request))
         except Invalid as exc:
-            return invalid(exc)
+            return self.invalid(exc)
         if s.ensemble_busy:
             return JSONResponse({"errors": {"ensemble_boats": "an ensemble is already running in this tab"}}, 409)
         s.ensemble_busy = True
@@ -297,7 +289,7 @@ def create_app(arch: str = "cpu", precision: str = "f64", sim: SimThread | None 
         try:
             # fixed controls are the manual sliders' commands (what the tab's boat is given)
             rudder, sail = s.boat.rudder_cmd, s.boat.sail_cmd
-            gen = await sim.run(run_ensemble, sim, s.boat.setup, n, duration, steering, rudder, sail)
+            gen = await self.sim.run(run_ensemble, self.sim, s.boat.setup, n, duration, steering, rudder, sail)
 
             def step(g):
                 try:
@@ -308,7 +300,7 @@ def create_app(arch: str = "cpu", precision: str = "f64", sim: SimThread | None 
 
             result = None
             while result is None:
-                result = await sim.run(step, gen)  # one chunk at a time: other tabs keep sailing
+                result = await self.sim.run(step, gen)  # one chunk at a time: other tabs keep sailing
         finally:
             s.ensemble_busy = False
         setup = s.boat.setup
@@ -325,34 +317,34 @@ def create_app(arch: str = "cpu", precision: str = "f64", sim: SimThread | None 
             "wall_s": time.monotonic() - t0,
         })
 
-    async def api_polar(request: Request):
-        s = session_of(request)
+    async def api_polar(self, request: Request):
+        s = self.session_of(request)
         if s is None:
             return JSONResponse({"errors": {"session": "no such session"}}, 404)
-        if not (s.last_snapshot or {}).get("autopilot_available"):
-            return JSONResponse({"errors": {"polar": "this engine has no autopilot"}}, 409)
         try:
             wall = await polar_job.compute(s.boat.setup.boat)
         except RuntimeError as exc:
             return JSONResponse({"errors": {"polar": str(exc)}}, 500)
+        if s.id not in self.sessions:  # the tab closed meanwhile; the polar stays cached for the next one
+            return JSONResponse({"errors": {"session": "the session ended while its polar was computed"}}, 404)
         async with s.lock:
-            note = await sim.run(s.boat.reload_polar)
-            s.last_snapshot = await sim.run(s.boat.snapshot)
+            note = await self.sim.run(s.boat.reload_polar)
+            s.last_snapshot = await self.sim.run(s.boat.snapshot)
         await s.send_frame()
         return JSONResponse({"ok": True, "note": note, "wall_s": wall})
 
-    async def api_health(request: Request):
-        return JSONResponse({"ok": True, "sessions": len(sessions), "taichi": getattr(request.app.state, "taichi",
-                                                                                     None),
-                             "sim_thread_calls": sim.calls, "sim_threads_seen": len(sim.threads_seen)})
+    async def api_health(self, request: Request):
+        return JSONResponse({"ok": True, "sessions": len(self.sessions),
+                             "taichi": getattr(request.app.state, "taichi", None),
+                             "sim_thread_calls": self.sim.calls, "sim_threads_seen": len(self.sim.threads_seen)})
 
-    async def ws_endpoint(ws: WebSocket):
+    async def ws_endpoint(self, ws: WebSocket):
         await ws.accept()
-        s = Session(sim, ws)
+        s = Session(self.sim, ws)
         try:
             # the boat exists before the page learns its session id (its first frame may come first)
             await s.configure(parse_setup({}))
-            sessions[s.id] = s
+            self.sessions[s.id] = s
             await ws.send_text(json.dumps({"type": "hello", "session": s.id, "default_target": DEFAULT_TARGET}))
             s.task = asyncio.create_task(s.loop())
             while True:
@@ -372,22 +364,39 @@ def create_app(arch: str = "cpu", precision: str = "f64", sim: SimThread | None 
         except WebSocketDisconnect:
             pass
         finally:
-            sessions.pop(s.id, None)
+            self.sessions.pop(s.id, None)
             await s.close()
 
+
+def create_app(arch: str = "cpu", precision: str = "f64", sim: SimThread | None = None) -> Starlette:
+    """The app. ``sim``: a SimThread, perhaps already started (the CLI starts it first, so a bad
+    --arch is a plain error before the server listens); otherwise it starts at app start-up."""
+    sim = sim or SimThread(arch, precision)
+    api = Api(sim)
+    sessions = api.sessions
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app):
+        app.state.taichi = sim.settings if sim.started else await sim.start()
+        yield
+        for s in list(sessions.values()):
+            await s.close()
+        sessions.clear()
+        sim.shutdown()
+
     routes = [
-        Route("/", index),
-        Route("/favicon.ico", favicon),
-        Route("/api/config", api_config),
-        Route("/api/views", api_views, methods=["POST"]),
-        Route("/api/validate", api_validate, methods=["POST"]),
-        Route("/api/sessions/{sid}", api_session),
-        Route("/api/sessions/{sid}/setup", api_setup, methods=["POST"]),
-        Route("/api/sessions/{sid}/target", api_target, methods=["POST"]),
-        Route("/api/sessions/{sid}/ensemble", api_ensemble, methods=["POST"]),
-        Route("/api/sessions/{sid}/polar", api_polar, methods=["POST"]),
-        Route("/api/health", api_health),
-        WebSocketRoute("/ws", ws_endpoint),
+        Route("/", api.index),
+        Route("/favicon.ico", api.favicon),
+        Route("/api/config", api.api_config),
+        Route("/api/views", api.api_views, methods=["POST"]),
+        Route("/api/validate", api.api_validate, methods=["POST"]),
+        Route("/api/sessions/{sid}", api.api_session),
+        Route("/api/sessions/{sid}/setup", api.api_setup, methods=["POST"]),
+        Route("/api/sessions/{sid}/target", api.api_target, methods=["POST"]),
+        Route("/api/sessions/{sid}/ensemble", api.api_ensemble, methods=["POST"]),
+        Route("/api/sessions/{sid}/polar", api.api_polar, methods=["POST"]),
+        Route("/api/health", api.api_health),
+        WebSocketRoute("/ws", api.ws_endpoint),
         Mount("/static", StaticFiles(directory=STATIC), name="static"),
     ]
     app = Starlette(routes=routes, lifespan=lifespan)

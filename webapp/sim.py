@@ -98,34 +98,18 @@ class _NotCached(Exception):
 
 
 class Pilot:
-    """Adapter over the engine's planned autopilot API, ``ens.set_autopilot(enabled, target_x,
-    target_y, arrival_radius)``. Where the engine lacks it, ``available`` is False and the boat
-    stays under ``command()`` (manual)."""
+    """The engine's autopilot for a tab's boat or an ensemble: the design's polar angles (when
+    cached) and the target."""
 
     def __init__(self, ens):
         self.ens = ens
-        fn = getattr(ens, "set_autopilot", None)
-        self.available = False
-        self.reason = "this engine has no set_autopilot() yet"
-        if callable(fn):
-            try:
-                fn(False, 0.0, 0.0)
-                self.available = True
-                self.reason = ""
-            except (NotImplementedError, AttributeError, TypeError) as exc:
-                self.reason = f"set_autopilot() failed: {exc}"
 
     def load_polar(self, design) -> str:
         """Give the autopilot this design's polar angles if they are cached (memory or disk);
         computing a polar takes tens of seconds on the one simulation thread, which would stall
         every tab, so an uncached design sails with the autopilot's default angles. Returns a
         note for the page."""
-        if not self.available or not callable(getattr(self.ens, "set_polar_angles", None)):
-            return ""
-        try:
-            from taichi_sail.analysis.polar import autopilot_angles
-        except ImportError:
-            return "autopilot angles: defaults (no polar module)"
+        from taichi_sail.analysis.polar import autopilot_angles
 
         def not_cached(setup):
             raise _NotCached
@@ -138,18 +122,11 @@ class Pilot:
         return "autopilot angles: this design's polar"
 
     def engage(self, enabled: bool, target, radius: float) -> bool:
-        if not self.available:
-            return False
         self.ens.set_autopilot(bool(enabled), float(target[0]), float(target[1]), arrival_radius=float(radius))
         return bool(enabled)
 
-    def tacks(self) -> int | None:
-        if not self.available:
-            return None
-        try:
-            return int(self.ens.get("tacks")[0])
-        except (KeyError, AttributeError, NotImplementedError, IndexError):
-            return None
+    def tacks(self) -> int:
+        return int(self.ens.get("tacks")[0])
 
 
 class BoatSim:
@@ -182,11 +159,10 @@ class BoatSim:
         return self.snapshot()
 
     def _apply_mode(self) -> None:
-        if self.mode == "autopilot" and self.pilot is not None and self.pilot.available:
+        if self.mode == "autopilot":
             self.pilot.engage(True, self.setup.target, self.setup.arrival_radius)
         else:
-            if self.pilot is not None and self.pilot.available:
-                self.pilot.engage(False, self.setup.target, self.setup.arrival_radius)
+            self.pilot.engage(False, self.setup.target, self.setup.arrival_radius)
             self.ens.command(rudder=self.rudder_cmd, sail=self.sail_cmd)
 
     @_on_sim_thread
@@ -198,9 +174,7 @@ class BoatSim:
 
     @_on_sim_thread
     def set_mode(self, mode: str) -> str:
-        """'manual' or 'autopilot'; autopilot falls back to manual where the engine has none."""
-        if mode == "autopilot" and not (self.pilot and self.pilot.available):
-            mode = "manual"
+        """'manual' or 'autopilot'."""
         self.mode = mode
         if self.ens is not None:
             self._apply_mode()
@@ -266,8 +240,7 @@ class BoatSim:
             # in manual mode the page's commands; under the autopilot the ones it computed
             rudder_cmd=self.rudder_cmd if manual else snap["rudder_cmd"],
             sail_cmd=self.sail_cmd if manual else snap["sail_cmd"],
-            autopilot_available=bool(pilot and pilot.available),
-            autopilot_note=((pilot.reason if pilot else "") or self.polar_note),
+            autopilot_note=self.polar_note,
             tacks=pilot.tacks() if pilot else None,
         )
         snap["track"] = list(self.track)
@@ -288,9 +261,9 @@ def run_ensemble(sim: SimThread, setup: Setup, n_boats: int, duration: float, mo
     caller can interleave other work; yields progress in [0, 1], and its return value
     (StopIteration.value) is the result dict: tracks, arrival times, statuses.
 
-    With the engine's autopilot (``set_autopilot``) the boats sail themselves to the target
-    and the engine marks them ARRIVED; without it every boat holds the given rudder and sail
-    (fixed controls) and the first sample inside the arrival circle counts as its arrival.
+    In mode 'autopilot' the engine's autopilot sails the boats to the target and marks them
+    ARRIVED; otherwise every boat holds the given rudder and sail (fixed controls) and the first
+    sample inside the arrival circle counts as its arrival.
     Must be driven on the sim thread.
     """
     from taichi_sail.engines.taichi_engine import TaichiEnsemble
@@ -298,7 +271,7 @@ def run_ensemble(sim: SimThread, setup: Setup, n_boats: int, duration: float, mo
     sim.check()
     ens = TaichiEnsemble(EnsembleSetup.build(n_boats, setup.boat, setup.wind, seed=setup.seed))
     pilot = Pilot(ens)
-    autopilot = mode == "autopilot" and pilot.available
+    autopilot = mode == "autopilot"
     polar_note = ""
     if autopilot:
         polar_note = pilot.load_polar(setup.boat)

@@ -4,35 +4,27 @@ estimation, the browser app) register through the ``taichi_sail.commands`` entry
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from importlib import metadata
 
 from taichi_sail import __version__
 from taichi_sail.cli.common import run_command
 
+DESCRIPTION = ("taichi-sail: a 4-degree-of-freedom sailboat simulator. Ensembles of boats in stochastic wind, "
+               "polars and design sweeps, a MAVLink bridge, wind estimation and a browser app.")
+
 BUILTIN = ("taichi_sail.cli.simulate", "taichi_sail.cli.bench", "taichi_sail.cli.ensemble", "taichi_sail.cli.views")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="taichi-sail", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="taichi-sail", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"taichi-sail {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    import importlib
-
     for modname in BUILTIN:
-        try:
-            mod = importlib.import_module(modname)
-        except ModuleNotFoundError as exc:
-            if exc.name == modname:
-                continue  # not written yet
-            raise
-        mod.register(sub)
+        importlib.import_module(modname).register(sub)
     for ep in sorted(metadata.entry_points(group="taichi_sail.commands"), key=lambda e: e.name):
-        try:
-            ep.load()(sub)
-        except (ImportError, AttributeError) as exc:
-            # one broken plug-in must not take the others down
-            print(f"taichi-sail: warning: subcommand {ep.name!r} unavailable ({exc})", file=sys.stderr)
+        ep.load()(sub)
     return parser
 
 

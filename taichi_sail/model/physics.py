@@ -126,11 +126,17 @@ def lift_coefficient(phi):
     return (phi * (phi - math.pi) / (phi - 25.0 * math.pi / 24.0)) ** 5 / 25.0
 
 
+WAVE_DRAG_ZERO = 0.0366
+"""Below this x, exp(-1/x^2) underflows to exactly 0 in float64 (1/0.0366^2 = 746.5, past the least
+subnormal's 745.2), so f2 is 0 there without evaluating 1/x^2, which overflows for subnormal x."""
+
+
 def wave_drag_factor(froude_like):
     """f2(x) = 2e4 exp(-1/x^2 - 12 x), with f2(0) = 0, its limit (D5)."""
     x = np.asarray(froude_like, dtype=np.float64)
-    safe = np.where(x > 0.0, x, 1.0)
-    return np.where(x > 0.0, 2.0e4 * np.exp(-1.0 / (safe * safe) - 12.0 * safe), 0.0)
+    live = x > WAVE_DRAG_ZERO
+    safe = np.where(live, x, 1.0)
+    return np.where(live, 2.0e4 * np.exp(-1.0 / (safe * safe) - 12.0 * safe), 0.0)
 
 
 def _unit_y(vx, vy):

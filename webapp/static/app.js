@@ -142,12 +142,9 @@ function onFrame(m) {
   $("ro-pos").textContent = `${r.x_m.toFixed(1)}, ${r.y_m.toFixed(1)} m`;
   $("pause").disabled = !(m.status === "running" && r.t_s > 0);
   $("pause").textContent = m.running ? "Pause" : "Resume";
-  $("mode-autopilot").disabled = !m.autopilot_available;
-  $("mode-note").textContent = m.autopilot_available ?
-    [m.tacks !== null && m.tacks !== undefined ? `tacks: ${m.tacks}` : "", m.autopilot_note].filter(Boolean).join("; ")
-    : "autopilot not in this engine yet: manual only";
-  $("compute-polar").hidden = !(m.autopilot_available && (m.autopilot_note || "").includes("no cached polar"));
-  if (!m.autopilot_available && m.mode === "manual") document.querySelector("input[value=manual]").checked = true;
+  $("mode-note").textContent =
+    [m.tacks !== null && m.tacks !== undefined ? `tacks: ${m.tacks}` : "", m.autopilot_note].filter(Boolean).join("; ");
+  $("compute-polar").hidden = !(m.autopilot_note || "").includes("no cached polar");
   document.body.dataset.t = r.t_s;
   document.body.dataset.running = m.running;
   document.body.dataset.status = m.status;
