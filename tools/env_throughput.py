@@ -3,7 +3,8 @@ against the kernel alone (boat-steps/s for the same substeps per launch).
 
     .venv/bin/python tools/env_throughput.py --sizes 1,1000,10000,100000 --repeats 3 --out runs/env_throughput.json
 
-Each measurement: a warm-up, then ``--steps`` steps timed ``--repeats`` times; the median is
+Each measurement: a warm-up, then ``--steps`` steps timed ``--repeats`` times, the vector env
+and the kernel alternated; medians (and the median and range of the per-repeat ratio) are
 reported with the load average before and after. Actions are uniform in [-1, 1], drawn before
 timing. SyncVectorEnv runs only for sizes up to ``--sync-max``.
 """
@@ -26,21 +27,47 @@ def _actions(n: int, k: int = 8) -> list[np.ndarray]:
     return [rng.uniform(-1.0, 1.0, (n, 2)).astype(np.float32) for _ in range(k)]
 
 
-def time_vector(n: int, steps: int, repeats: int, control_dt: float) -> list[float]:
-    from taichi_sail.envs import SailboatVectorEnv
+class VectorRun:
+    """SailboatVectorEnv of n sub-environments, reset and warmed up; ``time(steps)`` -> env-steps/s."""
 
-    env = SailboatVectorEnv(num_envs=n, control_dt=control_dt)
-    env.reset(seed=0)
-    acts = _actions(n)
-    for k in range(3):
-        env.step(acts[k % len(acts)])
-    rates = []
-    for _ in range(repeats):
+    def __init__(self, n: int, control_dt: float):
+        from taichi_sail.envs import SailboatVectorEnv
+
+        self.n = n
+        self.env = SailboatVectorEnv(num_envs=n, control_dt=control_dt)
+        self.env.reset(seed=0)
+        self.acts = _actions(n)
+        for k in range(3):
+            self.env.step(self.acts[k])
+
+    def time(self, steps: int) -> float:
         t0 = time.perf_counter()
         for k in range(steps):
-            env.step(acts[k % len(acts)])
-        rates.append(n * steps / (time.perf_counter() - t0))
-    return rates
+            self.env.step(self.acts[k % len(self.acts)])
+        return self.n * steps / (time.perf_counter() - t0)
+
+
+class KernelRun:
+    """The bare kernel on n boats, launched with ``substeps`` RK4 steps as the env does;
+    ``time(steps)`` -> boat-steps/s."""
+
+    def __init__(self, n: int, substeps: int):
+        from taichi_sail.engines.api import EnsembleSetup
+        from taichi_sail.engines.taichi_engine import TaichiEnsemble
+
+        self.n, self.substeps = n, substeps
+        self.ens = TaichiEnsemble(EnsembleSetup.build(n, seed=0))
+        a = _actions(n)[0]
+        self.ens.command(rudder=a[:, 0] * np.pi / 4, sail=a[:, 1] * np.pi / 2)
+        self.ens.advance(substeps)
+        self.ens.sync()
+
+    def time(self, steps: int) -> float:
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            self.ens.advance(self.substeps)
+        self.ens.sync()
+        return self.n * steps * self.substeps / (time.perf_counter() - t0)
 
 
 def time_sync(n: int, steps: int, repeats: int, control_dt: float) -> list[float]:
@@ -59,26 +86,6 @@ def time_sync(n: int, steps: int, repeats: int, control_dt: float) -> list[float
             env.step(acts[k % len(acts)])
         rates.append(n * steps / (time.perf_counter() - t0))
     env.close()
-    return rates
-
-
-def time_kernel(n: int, steps: int, repeats: int, substeps: int) -> list[float]:
-    """Boat-steps/s of the bare kernel, launched with ``substeps`` RK4 steps as the env does."""
-    from taichi_sail.engines.api import EnsembleSetup
-    from taichi_sail.engines.taichi_engine import TaichiEnsemble
-
-    ens = TaichiEnsemble(EnsembleSetup.build(n, seed=0))
-    acts = _actions(n)
-    ens.command(rudder=acts[0][:, 0] * np.pi / 4, sail=acts[0][:, 1] * np.pi / 2)
-    ens.advance(substeps)
-    ens.sync()
-    rates = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            ens.advance(substeps)
-        ens.sync()
-        rates.append(n * steps * substeps / (time.perf_counter() - t0))
     return rates
 
 
@@ -104,12 +111,18 @@ def main(argv=None) -> int:
         steps = args.steps or max(5, min(2000, int(2e5 / n)))
         load0 = os.getloadavg()[0]
         row = {"n": n, "steps": steps, "substeps": substeps}
-        vec = time_vector(n, steps, args.repeats, args.control_dt)
-        ker = time_kernel(n, steps, args.repeats, substeps)
+        vector_run, kernel_run = VectorRun(n, args.control_dt), KernelRun(n, substeps)
+        vec, ker = [], []
+        for _ in range(args.repeats):  # alternated, so that a change of load hits both alike
+            vec.append(vector_run.time(steps))
+            ker.append(kernel_run.time(steps))
+        del vector_run, kernel_run
         row["vector_env_steps_s"] = statistics.median(vec)
         row["kernel_boat_steps_s"] = statistics.median(ker)
         row["vector_boat_steps_s"] = row["vector_env_steps_s"] * substeps
-        row["vector_over_kernel"] = row["vector_boat_steps_s"] / row["kernel_boat_steps_s"]
+        row["vector_over_kernel"] = statistics.median(v * substeps / k for v, k in zip(vec, ker))
+        row["vector_over_kernel_range"] = [min(v * substeps / k for v, k in zip(vec, ker)),
+                                           max(v * substeps / k for v, k in zip(vec, ker))]
         if n <= args.sync_max:
             sync_steps = max(2, min(steps, int(2e3 / n)))
             row["sync_env_steps_s"] = statistics.median(time_sync(n, sync_steps, args.repeats, args.control_dt))
@@ -127,7 +140,8 @@ def main(argv=None) -> int:
         sync = f"{r['sync_env_steps_s']:,.0f}" if "sync_env_steps_s" in r else "-"
         ratio = f"{r['vector_over_sync']:,.0f}x" if "vector_over_sync" in r else "-"
         print(f"| {r['n']:,} | {r['vector_env_steps_s']:,.0f} | {r['vector_boat_steps_s']:,.0f} / "
-              f"{r['kernel_boat_steps_s']:,.0f} ({r['vector_over_kernel']:.0%}) | {sync} | {ratio} | "
+              f"{r['kernel_boat_steps_s']:,.0f} ({r['vector_over_kernel']:.0%}, "
+              f"{r['vector_over_kernel_range'][0]:.0%}-{r['vector_over_kernel_range'][1]:.0%}) | {sync} | {ratio} | "
               f"{r['load_before_after'][0]}-{r['load_before_after'][1]} |")
     return 0
 
