@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+import time
 
 from taichi_sail.cli_common import (
     UsageError,
@@ -78,36 +80,13 @@ def _signing_key(args) -> bytes | None:
     return None
 
 
-def run(args) -> int:
-    from taichi_sail.params import check_real
-
-    from . import frames
-    from .links import open_link
+def _param_store(args, boat, wind, timeout: float):
+    """The parameters: the command line's boat, wind and failsafe settings, then the --params file's
+    values (which win, and the bridge says so on stderr)."""
     from .params import BOAT_PARAM_NAMES, WIND_PARAM_NAMES, ParamStore
 
-    if not 1 <= args.sysid <= 255:
-        raise UsageError(f"--sysid {args.sysid}: expected an integer in [1, 255]")
-    speedup = check_real("--speedup", args.speedup, 0.1, 100.0)
-    timeout = check_real("--gcs-timeout", args.gcs_timeout, 1.0, 120.0)
-    if args.duration is not None:
-        check_real("--duration", args.duration, 0.0, 1e9)
-    make_estimator = None
-    if args.wind_source == "estimate":
-        try:
-            from estimation.live import WindEstimatorService
-        except ImportError as exc:
-            raise UsageError(f"--wind-source estimate: the wind estimator is not available ({exc}); "
-                             "use --wind-source truth") from None
-
-        def make_estimator(boat, seed):
-            return WindEstimatorService(boat, seed=seed)
-    home = frames.Home(*(args.home or frames.SITL_HOME))
-    boat, wind = boat_from_args(args), wind_from_args(args)
-    key = _signing_key(args)
     overrides = {p: getattr(boat, f) for p, f in BOAT_PARAM_NAMES.items()}
     overrides.update({p: getattr(wind, f) for p, f in WIND_PARAM_NAMES.items()})
-    import math
-
     overrides["SIM_WIND_DIR_SD"] = math.degrees(wind.dir_std)
     overrides.update({"FS_GCS_TIMEOUT": timeout, "FS_GCS_ENABLE": 0 if args.no_gcs_failsafe else 1,
                       "SYSID_THISMAV": args.sysid})
@@ -116,10 +95,53 @@ def run(args) -> int:
         if name in overrides and abs(overrides[name] - value) > 1e-12 and name != "SYSID_THISMAV":
             print(f"taichi-sail bridge: {name} {value:g} from {args.params} (the command line's "
                   f"{overrides[name]:g} is not used)", file=sys.stderr)
+    return store
 
+
+def _estimator_factory(wind_source: str):
+    """None for --wind-source truth; else a callable(boat, seed) -> the wind estimator the vehicle feeds."""
+    if wind_source != "estimate":
+        return None
+    from estimation.live import WindEstimatorService
+
+    def make_estimator(boat, seed):
+        return WindEstimatorService(boat, seed=seed)
+
+    return make_estimator
+
+
+def _summary(protocol, vehicle, stats) -> str:
+    c = protocol.counters
+    sim = vehicle.boot_time()
+    return (f"stopped after {stats['wall_s']:.1f} s wall, {sim:.1f} s simulated "
+            f"({sim / max(stats['wall_s'], 1e-9):.3f}x), {stats['late_ticks']} late ticks of {stats['ticks']}, "
+            f"{stats['dropped_sim_s']:.2f} s of simulation dropped; reads {c['reads']}, messages {c['messages']}, "
+            f"bad data {c['bad_data']}, rejected unsigned {c['unsigned_rejected']}, "
+            f"badly signed {c['badsig_rejected']}, other systems {c['other_system']}, "
+            f"param lists coalesced {c['param_list_coalesced']}")
+
+
+def run(args) -> int:
+    from taichi_sail.params import check_real
+
+    from . import frames
+
+    if not 1 <= args.sysid <= 255:
+        raise UsageError(f"--sysid {args.sysid}: expected an integer in [1, 255]")
+    speedup = check_real("--speedup", args.speedup, 0.1, 100.0)
+    timeout = check_real("--gcs-timeout", args.gcs_timeout, 1.0, 120.0)
+    if args.duration is not None:
+        check_real("--duration", args.duration, 0.0, 1e9)
+    make_estimator = _estimator_factory(args.wind_source)
+    home = frames.Home(*(args.home or frames.SITL_HOME))
+    key = _signing_key(args)
+    store = _param_store(args, boat_from_args(args), wind_from_args(args), timeout)
+
+    # the engine and the sockets only once every option is known to be good
     from taichi_sail import runtime
     from taichi_sail.taichi_engine import TaichiEnsemble
 
+    from .links import open_link
     from .protocol import Protocol
     from .server import Server
     from .vehicle import Vehicle
@@ -135,23 +157,14 @@ def run(args) -> int:
         for link in links:
             log(f"link {link.describe()}")
         log(f"sysid {args.sysid}, home {home.lat_deg:.6f},{home.lon_deg:.6f},{home.alt_m:g}, speedup {speedup:g}, "
-            f"autopilot: {vehicle.pilot.name}, wind source: {args.wind_source}")
+            f"wind source: {args.wind_source}")
         log("MAVLink signing on: unsigned and wrongly signed messages are rejected" if key else
             "MAVLink signing is OFF: any client on these links can command the boat")
-        import time
-
         vehicle.step_to(vehicle.ens.dt, time.monotonic())  # compiles the kernel before the clock starts
         server = Server(protocol, links, speedup=speedup)
         log("ready")
         stats = server.run(args.duration)
-        c = protocol.counters
-        sim = vehicle.boot_time()
-        log(f"stopped after {stats['wall_s']:.1f} s wall, {sim:.1f} s simulated "
-            f"({sim / max(stats['wall_s'], 1e-9):.3f}x), {stats['late_ticks']} late ticks of {stats['ticks']}, "
-            f"{stats['dropped_sim_s']:.2f} s of simulation dropped; reads {c['reads']}, messages {c['messages']}, "
-            f"bad data {c['bad_data']}, rejected unsigned {c['unsigned_rejected']}, "
-            f"badly signed {c['badsig_rejected']}, other systems {c['other_system']}, "
-            f"param lists coalesced {c['param_list_coalesced']}")
+        log(_summary(protocol, vehicle, stats))
     finally:
         for link in links:
             link.close()

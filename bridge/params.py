@@ -1,7 +1,7 @@
 """The bridge's MAVLink parameters: a fixed, ordered table, validated sets, optional JSON file.
 
-Names follow ArduPilot Rover where it has one (SERVOn_*, WP_RADIUS, SAIL_NO_GO_ANGLE,
-FS_GCS_ENABLE, FS_GCS_TIMEOUT, ARMING_CHECK, SYSID_MYGCS, SYSID_THISMAV, SAIL_ENABLE);
+Names follow ArduPilot Rover where it has one (SERVOn_*, WP_RADIUS, FS_GCS_ENABLE,
+FS_GCS_TIMEOUT, ARMING_CHECK, SYSID_MYGCS, SYSID_THISMAV, SAIL_ENABLE);
 the boat and wind parameters of the seed get BOAT_* and SIM_WIND_* names (16 characters
 at most, as PARAM_VALUE allows). Units are those a ground station expects: metres,
 seconds, degrees for angles, microseconds for PWM.
@@ -107,8 +107,6 @@ def _table() -> tuple[ParamDef, ...]:
             rows.append(ParamDef(pname, getattr(settings, field), low, high, group="autopilot_tuning", doc=field))
     rows += [
         ParamDef("WP_RADIUS", 10.0, 1.0, 100.0, group="autopilot", doc="arrival radius, m"),
-        ParamDef("SAIL_NO_GO_ANGLE", 45.0, 10.0, 90.0, group="autopilot",
-                 doc="no-go zone half angle of the bridge's fallback autopilot, deg"),
         ParamDef("FS_GCS_ENABLE", 1, 0, 1, integer=True, group="failsafe", doc="1: HOLD on GCS heartbeat loss"),
         ParamDef("FS_GCS_TIMEOUT", 5.0, 1.0, 120.0, group="failsafe", doc="GCS heartbeat timeout, s"),
         ParamDef("ARMING_CHECK", 1, 0, 2**24, integer=True, group="arming", doc="accepted; no check can fail"),
@@ -207,12 +205,10 @@ class ParamStore:
         return WindParams(mean=v["SIM_WIND_SPD"], std=v["SIM_WIND_SPD_SD"], dir_std=math.radians(v["SIM_WIND_DIR_SD"]))
 
     def autopilot_settings(self, values: dict | None = None):
-        """AutopilotSettings from the SAIL_* tuning parameters (None when the engine has no autopilot)."""
-        names = {p.name: p.doc for p in PARAMS if p.group == "autopilot_tuning"}
-        if not names:
-            return None
+        """The engine autopilot's AutopilotSettings from the AP_* tuning parameters and WP_RADIUS."""
         from taichi_sail.autopilot import AutopilotSettings
 
+        names = {p.name: p.doc for p in PARAMS if p.group == "autopilot_tuning"}
         v = self.values if values is None else values
         kwargs = {field: v[pname] for pname, field in names.items()}
         try:

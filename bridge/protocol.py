@@ -12,6 +12,7 @@ import hashlib
 import math
 import sys
 import time
+from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -22,10 +23,13 @@ from . import frames
 from .params import INDEX, PARAMS
 from .vehicle import (
     AUTO,
+    GLOBAL_FRAMES,
     GUIDED,
     HOLD,
     MANUAL,
     MAX_MISSION_ITEMS,
+    MODE_NAMES,
+    NAV_WAYPOINT,
     RTL,
     SAIL_CHANNEL,
     SAIL_SERVO,
@@ -35,6 +39,7 @@ from .vehicle import (
     MissionItem,
     Refused,
     Vehicle,
+    check_latlon,
 )
 
 COMPONENT_ID = 1
@@ -94,8 +99,16 @@ CAPABILITIES = (S.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | S.MAV_PROTOCOL_CAPABILITY_M
                 | S.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | S.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
                 | S.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
 
-RESULT = {"accepted": S.MAV_RESULT_ACCEPTED, "denied": S.MAV_RESULT_DENIED,
+RESULT = {"accepted": S.MAV_RESULT_ACCEPTED, "denied": S.MAV_RESULT_DENIED, "failed": S.MAV_RESULT_FAILED,
           "rejected": S.MAV_RESULT_TEMPORARILY_REJECTED, "unsupported": S.MAV_RESULT_UNSUPPORTED}
+
+HANDLER_FAULTS = (ArithmeticError, ValueError, TypeError, KeyError, AttributeError, IndexError)
+"""What a handler may raise on a value nobody thought of; caught so the vehicle keeps running
+(and a command still gets its ACK). The fuzz tests assert it never happens."""
+
+POSITION_IGNORED = 0b111
+"""SET_POSITION_TARGET_* type_mask bits: x, y and z ignored (nothing a sailboat can follow)."""
+Z_IGNORED = 0b100
 
 
 def signing_key_from_passphrase(passphrase: str) -> bytes:
@@ -226,7 +239,7 @@ class Protocol:
             self.counters["messages"] += 1
             try:
                 self.handle(peer, msg, now)
-            except (ValueError, TypeError, OverflowError, KeyError, AttributeError, IndexError) as exc:
+            except HANDLER_FAULTS as exc:
                 self.log(f"ignored a malformed {msg.get_type()} ({exc})")
 
     def _count_bad(self, msg) -> None:
@@ -281,21 +294,23 @@ class Protocol:
             self.vehicle.gcs_heartbeat(now)
 
     def on_command_long(self, peer, msg, now):
-        p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
-        self._command(peer, msg, msg.command, p, lat_lon=(msg.param5, msg.param6), now=now)
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        self._command(peer, msg, CommandArgs(msg.command, p, msg.param5, msg.param6, None), now)
 
     def on_command_int(self, peer, msg, now):
-        p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z]
-        latlon = (frames.from_e7(msg.x), frames.from_e7(msg.y))
-        self._command(peer, msg, msg.command, p, lat_lon=latlon, now=now, frame=msg.frame)
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z)
+        args = CommandArgs(msg.command, p, frames.from_e7(msg.x), frames.from_e7(msg.y), msg.frame)
+        self._command(peer, msg, args, now)
 
-    def _command(self, peer, msg, command, p, lat_lon, now, frame=None):
+    def _command(self, peer, msg, args: CommandArgs, now):
+        """Carry out one COMMAND_LONG / COMMAND_INT and answer it with exactly one COMMAND_ACK."""
+        command = args.command
         handler = COMMANDS.get(command)
         if handler is None:
             self.ack(peer, command, "unsupported", msg)
             return
         try:
-            result = handler(self, peer, p, lat_lon, now) or "accepted"
+            result = handler(self, peer, args, now) or "accepted"
         except Refused as exc:
             self.ack(peer, command, exc.result, msg)
             if not getattr(exc, "quiet", False):
@@ -304,6 +319,10 @@ class Protocol:
         except ParameterError as exc:
             self.ack(peer, command, "denied", msg)
             self.statustext(SEVERITY_WARNING, str(exc), now=now)
+            return
+        except HANDLER_FAULTS as exc:
+            self.ack(peer, command, "failed", msg)
+            self.statustext(SEVERITY_WARNING, f"{args.name}: internal error ({exc})", now=now)
             return
         if isinstance(result, tuple):  # (result, follow-up callable sent after the ACK)
             result, after = result
@@ -346,22 +365,38 @@ class Protocol:
             v.overrides[SAIL_CHANNEL] = (1000.0 + max(0, msg.z), now)
 
     def on_set_position_target_global_int(self, peer, msg, now):
-        if msg.type_mask & 0b111 == 0b111:
-            return  # position ignored: nothing a sailboat can follow
-        if msg.coordinate_frame not in (5, 6, 11):
-            self.statustext(SEVERITY_WARNING, f"Position target: frame {msg.coordinate_frame} unsupported", now=now)
+        if msg.type_mask & POSITION_IGNORED == POSITION_IGNORED:
+            return  # no position: nothing a sailboat can follow
+        if msg.coordinate_frame not in (S.MAV_FRAME_GLOBAL_INT, S.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                        S.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
+            self.statustext(SEVERITY_WARNING, f"Position target: frame {msg.coordinate_frame} unsupported; "
+                            "accepted 5, 6, 11 (global, _INT)", now=now)
             return
-        try:
-            self.vehicle.set_guided_target(frames.from_e7(msg.lat_int), frames.from_e7(msg.lon_int))
-        except Refused as exc:
-            self.statustext(SEVERITY_WARNING, str(exc), now=now)
+        self._position_target(frames.from_e7(msg.lat_int), frames.from_e7(msg.lon_int), msg.alt,
+                              msg.type_mask, now)
 
     def on_set_position_target_local_ned(self, peer, msg, now):
-        if msg.type_mask & 0b111 == 0b111 or msg.coordinate_frame != S.MAV_FRAME_LOCAL_NED:
+        if msg.type_mask & POSITION_IGNORED == POSITION_IGNORED:
             return
+        if msg.coordinate_frame != S.MAV_FRAME_LOCAL_NED:
+            self.statustext(SEVERITY_WARNING, f"Position target: frame {msg.coordinate_frame} unsupported; "
+                            "accepted 1 (LOCAL_NED, metres from home)", now=now)
+            return
+        for axis, value in (("x", msg.x), ("y", msg.y)):
+            if not math.isfinite(value):
+                self.statustext(SEVERITY_WARNING, f"Position target: {axis} {value:g} m; accepted finite metres",
+                                now=now)
+                return
         lat, lon = self.vehicle.home.latlon(msg.x, msg.y)
+        self._position_target(lat, lon, msg.z, msg.type_mask, now)
+
+    def _position_target(self, lat_deg, lon_deg, alt_m, type_mask, now):
+        """A GUIDED target from SET_POSITION_TARGET_*: refused (a STATUSTEXT, nothing changed) unless
+        the position is valid and within reach and the vehicle is in GUIDED."""
         try:
-            self.vehicle.set_guided_target(lat, lon)
+            if not type_mask & Z_IGNORED and not math.isfinite(alt_m):
+                raise Refused("denied", f"Position target: altitude {alt_m:g} m; accepted a finite number")
+            self.vehicle.set_guided_target(lat_deg, lon_deg)
         except Refused as exc:
             self.statustext(SEVERITY_WARNING, str(exc), now=now)
 
@@ -469,17 +504,15 @@ class Protocol:
         peer.send(self.enc.mission_request_int_encode(up["sys"], up["comp"], len(up["items"]), 0))
 
     def _item(self, peer, msg, now, lat_deg, lon_deg):
+        """One MISSION_ITEM(_INT): the next item of an upload, or ArduPilot's guided waypoint (current 2).
+
+        Each item is checked on arrival (``Vehicle.mission_item_problem``); a refused one ends the
+        upload with its MISSION_ACK result, and the stored mission stays as it was."""
         mtype = getattr(msg, "mission_type", 0)
         item = MissionItem(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1, msg.param2,
                            msg.param3, msg.param4, lat_deg, lon_deg, msg.z)
-        if msg.current == 2 and mtype == 0:  # ArduPilot's "guided mode waypoint"
-            try:
-                self.vehicle.set_guided_target(lat_deg, lon_deg)
-            except Refused as exc:
-                self._mission_ack(peer, msg, "MAV_MISSION_ERROR")
-                self.statustext(SEVERITY_WARNING, str(exc), now=now)
-                return
-            self._mission_ack(peer, msg, "MAV_MISSION_ACCEPTED")
+        if msg.current == 2 and mtype == 0:
+            self._guided_item(peer, msg, item, now)
             return
         up = peer.upload
         if up is None or mtype != 0:
@@ -492,11 +525,11 @@ class Protocol:
             self._mission_ack(peer, msg, "MAV_MISSION_INVALID_SEQUENCE")
             self._request_next(peer, now)
             return
-        problem = self.vehicle.check_item(item)
+        problem = self.vehicle.mission_item_problem(item)
         if problem is not None:
             peer.upload = None
-            self._mission_ack(peer, msg, problem)
-            self.statustext(SEVERITY_WARNING, f"Mission item {msg.seq} refused: {problem[12:].lower()}", now=now)
+            self._mission_ack(peer, msg, problem[0])
+            self.statustext(SEVERITY_WARNING, f"Mission item {msg.seq} refused: {problem[1]}", now=now)
             return
         up["items"].append(item)
         up["tries"] = 0
@@ -507,6 +540,24 @@ class Protocol:
         self.vehicle.set_mission(up["items"])
         self._mission_ack(peer, msg, "MAV_MISSION_ACCEPTED")
         self.statustext(SEVERITY_INFO, f"Mission: {up['count'] - 1} waypoints received", now=now)
+
+    def _guided_item(self, peer, msg, item: MissionItem, now):
+        """ArduPilot's guided waypoint (MAVProxy's ``guided``): checked as a mission item would be
+        (as a waypoint, not home), then a GUIDED target; MAV_MISSION_ERROR when not in GUIDED."""
+        problem = self.vehicle.mission_item_problem(MissionItem(**{**item.__dict__, "seq": 1}))
+        if problem is None and item.command != NAV_WAYPOINT:
+            problem = ("MAV_MISSION_UNSUPPORTED", f"command {item.command}; accepted NAV_WAYPOINT 16")
+        if problem is not None:
+            self._mission_ack(peer, msg, problem[0])
+            self.statustext(SEVERITY_WARNING, f"Guided waypoint refused: {problem[1]}", now=now)
+            return
+        try:
+            self.vehicle.set_guided_target(item.lat_deg, item.lon_deg)
+        except Refused as exc:
+            self._mission_ack(peer, msg, "MAV_MISSION_ERROR")
+            self.statustext(SEVERITY_WARNING, str(exc), now=now)
+            return
+        self._mission_ack(peer, msg, "MAV_MISSION_ACCEPTED")
 
     def on_mission_item_int(self, peer, msg, now):
         self._item(peer, msg, now, frames.from_e7(msg.x), frames.from_e7(msg.y))
@@ -544,88 +595,125 @@ class Protocol:
         return int(self.vehicle.boot_time() * 1000.0) & 0xFFFFFFFF
 
     def build(self, name: str):
-        v, e = self.vehicle, self.enc
+        """The message ``name`` (a TELEMETRY or ON_REQUEST name) for the vehicle as it is now."""
+        builder = getattr(self, "_build_" + name.lower(), None)
+        if builder is None:
+            raise KeyError(name)
+        return builder()
+
+    def _build_heartbeat(self):
+        v = self.vehicle
+        base = S.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if v.armed:
+            base |= S.MAV_MODE_FLAG_SAFETY_ARMED
+        if v.mode == MANUAL:
+            base |= S.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        if v.mode in (GUIDED, AUTO, RTL):
+            base |= S.MAV_MODE_FLAG_GUIDED_ENABLED | S.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if v.mode in (AUTO, RTL):
+            base |= S.MAV_MODE_FLAG_AUTO_ENABLED
+        status = {"standby": S.MAV_STATE_STANDBY, "active": S.MAV_STATE_ACTIVE,
+                  "critical": S.MAV_STATE_CRITICAL}[v.system_status()]
+        return self.enc.heartbeat_encode(S.MAV_TYPE_SURFACE_BOAT, S.MAV_AUTOPILOT_ARDUPILOTMEGA, base, v.mode,
+                                         status, 3)
+
+    def _build_attitude(self):
+        s = self.vehicle.snap
+        return self.enc.attitude_encode(self.time_boot_ms(), frames.roll_from_beta(s["beta"]), 0.0,
+                                        frames.yaw_from_alpha(s["alpha"]), -s["beta_dot"], 0.0, -s["alpha_dot"])
+
+    def _position(self):
+        """(lat deg, lon deg, v_north m/s, v_east m/s, heading deg in [0, 360)) of the boat now."""
+        v = self.vehicle
         s = v.snap
-        ms = self.time_boot_ms()
-        if name == "HEARTBEAT":
-            base = S.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-            if v.armed:
-                base |= S.MAV_MODE_FLAG_SAFETY_ARMED
-            if v.mode == MANUAL:
-                base |= S.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-            if v.mode in (GUIDED, AUTO, RTL):
-                base |= S.MAV_MODE_FLAG_GUIDED_ENABLED | S.MAV_MODE_FLAG_STABILIZE_ENABLED
-            if v.mode in (AUTO, RTL):
-                base |= S.MAV_MODE_FLAG_AUTO_ENABLED
-            status = {"standby": S.MAV_STATE_STANDBY, "active": S.MAV_STATE_ACTIVE,
-                      "critical": S.MAV_STATE_CRITICAL}[v.system_status()]
-            return e.heartbeat_encode(S.MAV_TYPE_SURFACE_BOAT, S.MAV_AUTOPILOT_ARDUPILOTMEGA, base, v.mode, status, 3)
-        if name == "ATTITUDE":
-            return e.attitude_encode(ms, frames.roll_from_beta(s["beta"]), 0.0, frames.yaw_from_alpha(s["alpha"]),
-                                     -s["beta_dot"], 0.0, -s["alpha_dot"])
         lat, lon = v.home.latlon_of_xy(s["x"], s["y"])
         vn, ve = frames.ne_from_xy(s["vx"], s["vy"])
-        heading_deg = frames.wrap_360(math.degrees(frames.yaw_from_alpha(s["alpha"])))
+        return lat, lon, vn, ve, frames.wrap_360(math.degrees(frames.yaw_from_alpha(s["alpha"])))
+
+    def _build_global_position_int(self):
+        lat, lon, vn, ve, heading_deg = self._position()
+        hdg = min(35999, frames.cdeg(heading_deg))
+        return self.enc.global_position_int_encode(self.time_boot_ms(), frames.deg_e7(lat), frames.deg_e7(lon),
+                                                   frames.mm(self.vehicle.home.alt_m), 0, frames.cm_s(vn),
+                                                   frames.cm_s(ve), 0, hdg)
+
+    def _build_local_position_ned(self):
+        s = self.vehicle.snap
+        n, e = frames.ne_from_xy(s["x"], s["y"])
+        vn, ve = frames.ne_from_xy(s["vx"], s["vy"])
+        return self.enc.local_position_ned_encode(self.time_boot_ms(), n, e, 0.0, vn, ve, 0.0)
+
+    def _build_gps_raw_int(self):
+        v = self.vehicle
+        lat, lon, vn, ve, _ = self._position()
         speed = math.hypot(vn, ve)
-        if name == "GLOBAL_POSITION_INT":
-            hdg = min(35999, frames.cdeg(heading_deg))
-            return e.global_position_int_encode(ms, frames.deg_e7(lat), frames.deg_e7(lon), frames.mm(v.home.alt_m),
-                                                0, frames.cm_s(vn), frames.cm_s(ve), 0, hdg)
-        if name == "LOCAL_POSITION_NED":
-            n, ea = frames.ne_from_xy(s["x"], s["y"])
-            return e.local_position_ned_encode(ms, n, ea, 0.0, vn, ve, 0.0)
-        if name == "GPS_RAW_INT":
-            cog = min(35999, frames.cdeg(frames.compass_deg(vn, ve))) if speed > 0.01 else 65535
-            return e.gps_raw_int_encode(int(v.boot_time() * 1e6), S.GPS_FIX_TYPE_3D_FIX, frames.deg_e7(lat),
-                                        frames.deg_e7(lon), frames.mm(v.home.alt_m), 121, 200, frames.cm_s(speed), cog,
-                                        10)
-        app_speed, app_angle = frames.apparent_wind(s["wind_x"], s["wind_y"], s["vx"], s["vy"], s["alpha"])
-        if name == "VFR_HUD":
-            return e.vfr_hud_encode(app_speed, speed, int(round(heading_deg)) % 360, 0, v.home.alt_m, 0.0)
-        if name == "WIND":
-            w = v.wind_reported()
-            if w is None:  # the estimator has no estimate yet
-                return e.wind_encode(0.0, 0.0, 0.0)
-            return e.wind_encode(frames.wind_from_deg(*w), math.hypot(*w), 0.0)
-        if name == "SYS_STATUS":
-            return e.sys_status_encode(SENSORS, SENSORS, HEALTH, 0, 65535, -1, -1, 0, 0, 0, 0, 0, 0)
-        if name == "SYSTEM_TIME":
-            return e.system_time_encode(int(time.time() * 1e6), ms)
-        if name == "SERVO_OUTPUT_RAW":
-            rud, sail = v.outputs_pwm(time.monotonic())
-            return e.servo_output_raw_encode(int(v.boot_time() * 1e6) & 0xFFFFFFFF, 0, rud, 0, 0, sail, 0, 0, 0, 0)
-        if name == "RC_CHANNELS":
-            now = time.monotonic()
-            ch = [int(v.rc_input(c, now) or 1500) for c in range(1, 19)]
-            return e.rc_channels_encode(ms, 8, *ch, 255)
-        if name == "MISSION_CURRENT":
-            total = len(v.mission) - 1
-            if total == 0:
-                state = S.MISSION_STATE_NO_MISSION
-            elif v.mode == AUTO:
-                state = S.MISSION_STATE_ACTIVE
-            elif v.goal_reached and v.mission_current == total:
-                state = S.MISSION_STATE_COMPLETE
-            else:
-                state = S.MISSION_STATE_NOT_STARTED
-            return e.mission_current_encode(v.mission_current if total else 0, total, state,
-                                            1 if v.mode == AUTO else 2)
-        if name == "BATTERY_STATUS":  # a sailboat without a monitored battery: every field "unknown"
-            return e.battery_status_encode(0, S.MAV_BATTERY_FUNCTION_ALL, S.MAV_BATTERY_TYPE_UNKNOWN, 32767,
-                                           [65535] * 10, -1, -1, -1, -1)
-        if name == "HOME_POSITION":
-            h = v.home
-            return e.home_position_encode(frames.deg_e7(h.lat_deg), frames.deg_e7(h.lon_deg), frames.mm(h.alt_m),
-                                          0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
-        if name == "GPS_GLOBAL_ORIGIN":
-            h = v.home
-            return e.gps_global_origin_encode(frames.deg_e7(h.lat_deg), frames.deg_e7(h.lon_deg), frames.mm(h.alt_m))
-        if name == "AUTOPILOT_VERSION":
-            major, minor, patch = (int(x) for x in (__version__.split(".") + ["0", "0"])[:3])
-            sw = (major << 24) | (minor << 16) | (patch << 8) | 255  # 255: FIRMWARE_VERSION_TYPE_OFFICIAL
-            return e.autopilot_version_encode(CAPABILITIES, sw, 0, 0, 0, b"\0" * 8, b"\0" * 8, b"\0" * 8, 0, 0,
-                                              self.sysid)
-        raise KeyError(name)
+        cog = min(35999, frames.cdeg(frames.compass_deg(vn, ve))) if speed > 0.01 else 65535
+        return self.enc.gps_raw_int_encode(int(v.boot_time() * 1e6), S.GPS_FIX_TYPE_3D_FIX, frames.deg_e7(lat),
+                                           frames.deg_e7(lon), frames.mm(v.home.alt_m), 121, 200, frames.cm_s(speed),
+                                           cog, 10)
+
+    def _build_vfr_hud(self):
+        s = self.vehicle.snap
+        _, _, vn, ve, heading_deg = self._position()
+        app_speed, _ = frames.apparent_wind(s["wind_x"], s["wind_y"], s["vx"], s["vy"], s["alpha"])
+        return self.enc.vfr_hud_encode(app_speed, math.hypot(vn, ve), int(round(heading_deg)) % 360, 0,
+                                       self.vehicle.home.alt_m, 0.0)
+
+    def _build_wind(self):
+        w = self.vehicle.wind_reported()
+        if w is None:  # the estimator has no estimate yet
+            return self.enc.wind_encode(0.0, 0.0, 0.0)
+        return self.enc.wind_encode(frames.wind_from_deg(*w), math.hypot(*w), 0.0)
+
+    def _build_sys_status(self):
+        return self.enc.sys_status_encode(SENSORS, SENSORS, HEALTH, 0, 65535, -1, -1, 0, 0, 0, 0, 0, 0)
+
+    def _build_system_time(self):
+        return self.enc.system_time_encode(int(time.time() * 1e6), self.time_boot_ms())
+
+    def _build_servo_output_raw(self):
+        v = self.vehicle
+        rud, sail = v.outputs_pwm(time.monotonic())
+        return self.enc.servo_output_raw_encode(int(v.boot_time() * 1e6) & 0xFFFFFFFF, 0, rud, 0, 0, sail, 0, 0, 0, 0)
+
+    def _build_rc_channels(self):
+        now = time.monotonic()
+        ch = [int(self.vehicle.rc_input(c, now) or 1500) for c in range(1, 19)]
+        return self.enc.rc_channels_encode(self.time_boot_ms(), 8, *ch, 255)
+
+    def _build_mission_current(self):
+        v = self.vehicle
+        total = len(v.mission) - 1
+        if total == 0:
+            state = S.MISSION_STATE_NO_MISSION
+        elif v.mode == AUTO:
+            state = S.MISSION_STATE_ACTIVE
+        elif v.goal_reached and v.mission_current == total:
+            state = S.MISSION_STATE_COMPLETE
+        else:
+            state = S.MISSION_STATE_NOT_STARTED
+        return self.enc.mission_current_encode(v.mission_current if total else 0, total, state,
+                                               1 if v.mode == AUTO else 2)
+
+    def _build_battery_status(self):  # a sailboat without a monitored battery: every field "unknown"
+        return self.enc.battery_status_encode(0, S.MAV_BATTERY_FUNCTION_ALL, S.MAV_BATTERY_TYPE_UNKNOWN, 32767,
+                                              [65535] * 10, -1, -1, -1, -1)
+
+    def _build_home_position(self):
+        h = self.vehicle.home
+        return self.enc.home_position_encode(frames.deg_e7(h.lat_deg), frames.deg_e7(h.lon_deg), frames.mm(h.alt_m),
+                                             0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+
+    def _build_gps_global_origin(self):
+        h = self.vehicle.home
+        return self.enc.gps_global_origin_encode(frames.deg_e7(h.lat_deg), frames.deg_e7(h.lon_deg),
+                                                 frames.mm(h.alt_m))
+
+    def _build_autopilot_version(self):
+        major, minor, patch = (int(x) for x in (__version__.split(".") + ["0", "0"])[:3])
+        sw = (major << 24) | (minor << 16) | (patch << 8) | 255  # 255: FIRMWARE_VERSION_TYPE_OFFICIAL
+        return self.enc.autopilot_version_encode(CAPABILITIES, sw, 0, 0, 0, b"\0" * 8, b"\0" * 8, b"\0" * 8, 0, 0,
+                                                 self.sysid)
 
     def named_values(self):
         s = self.vehicle.snap
@@ -700,73 +788,119 @@ def _text(raw) -> str:
     return raw.split("\0", 1)[0].strip()
 
 
-# --- COMMAND_LONG / COMMAND_INT handlers: (protocol, peer, params[7], (lat, lon), now) -> result ---
+# --- COMMAND_LONG / COMMAND_INT handlers: (protocol, peer, CommandArgs, now) -> result ---------
+# A handler returns None ("accepted"), a result name, or (result, callable sent after the ACK); it
+# raises Refused to answer DENIED / TEMPORARILY_REJECTED / FAILED with a STATUSTEXT saying why.
+# Parameters a command does not use are ignored whatever they hold (NaN marks "default" in MAVLink).
 
-def _cmd_arm(proto, peer, p, latlon, now):
-    if p[0] not in (0.0, 1.0):
-        raise Refused("denied", f"ARM_DISARM: param1 {p[0]:g}; accepted 0 (disarm) or 1 (arm)")
-    proto.vehicle.arm(p[0] == 1.0)
+@dataclass(frozen=True)
+class CommandArgs:
+    """One command's arguments. ``params``: param1..param7 as sent (COMMAND_INT: x, y as the
+    integers); ``lat_deg``, ``lon_deg``: param5/6 read as a position in degrees (COMMAND_INT: x, y
+    times 1e-7); ``frame``: COMMAND_INT's frame, None for COMMAND_LONG."""
+
+    command: int
+    params: tuple
+    lat_deg: float
+    lon_deg: float
+    frame: int | None
+
+    @property
+    def name(self) -> str:
+        entry = S.enums["MAV_CMD"].get(self.command)
+        return entry.name.removeprefix("MAV_CMD_") if entry is not None else f"command {self.command}"
+
+    def integer(self, n: int, what: str, low: int, high: int, accepted: str = "") -> int:
+        """param ``n`` (1-based) as an int; Refused ('denied') unless a whole number in [low, high]."""
+        value = self.params[n - 1]
+        if not (math.isfinite(value) and value == round(value) and low <= value <= high):
+            raise Refused("denied", f"{self.name}: param{n} ({what}) {value:g}; accepted "
+                          + (accepted or f"an integer in [{low}, {high}]"))
+        return int(value)
 
 
-def _cmd_set_mode(proto, peer, p, latlon, now):
-    if not int(p[0]) & S.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-        raise Refused("denied", "DO_SET_MODE: only custom (Rover) modes; set base mode bit 1")
-    if p[1] != int(p[1]):
-        raise Refused("denied", f"DO_SET_MODE: mode {p[1]:g} is not an integer")
-    proto.vehicle.set_mode(int(p[1]))
+def _cmd_arm(proto, peer, a, now):
+    arm = a.params[0]
+    if arm not in (0.0, 1.0):
+        raise Refused("denied", f"{a.name}: param1 {arm:g}; accepted 0 (disarm) or 1 (arm)")
+    proto.vehicle.arm(arm == 1.0)
 
 
-def _cmd_set_servo(proto, peer, p, latlon, now):
+def _cmd_set_mode(proto, peer, a, now):
+    if not a.integer(1, "base mode", 0, 255) & S.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        raise Refused("denied", f"{a.name}: only custom (Rover) modes; set base mode bit 1")
+    modes = ", ".join(f"{name} {number}" for number, name in MODE_NAMES.items())
+    proto.vehicle.set_mode(a.integer(2, "mode", 0, 2**32 - 1, accepted=modes))
+
+
+def _cmd_set_servo(proto, peer, a, now):
     v = proto.vehicle
-    servo, pwm = p[0], p[1]
+    servo, pwm = a.params[0], a.params[1]
     if servo not in (1.0, float(SAIL_SERVO)):
-        raise Refused("denied", f"DO_SET_SERVO: output {servo:g}; this boat has 1 (rudder) and 4 (mainsail)")
-    if not 800 <= pwm <= 2200:
-        raise Refused("denied", f"DO_SET_SERVO: PWM {pwm:g}; accepted 800-2200")
+        raise Refused("denied", f"{a.name}: output {servo:g}; this boat has 1 (rudder) and 4 (mainsail)")
+    if not 800 <= pwm <= 2200:  # NaN too
+        raise Refused("denied", f"{a.name}: PWM {pwm:g}; accepted 800-2200")
     if v.mode != MANUAL:
-        raise Refused("rejected", "DO_SET_SERVO: only in MANUAL mode")
+        raise Refused("rejected", f"{a.name}: only in MANUAL mode")
     v.servo_set[int(servo)] = (float(pwm), now)
 
 
-def _cmd_reposition(proto, peer, p, latlon, now):
-    lat, lon = latlon
-    if not (math.isfinite(lat) and math.isfinite(lon)) or (lat == 0 and lon == 0):
-        raise Refused("denied", "DO_REPOSITION: latitude/longitude missing")
-    change = bool(int(p[1]) & S.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE) if math.isfinite(p[1]) else False
+def _cmd_reposition(proto, peer, a, now):
+    if a.frame is not None and a.frame not in GLOBAL_FRAMES:
+        raise Refused("denied", f"{a.name}: frame {a.frame}; accepted " + ", ".join(map(str, GLOBAL_FRAMES)))
+    lat, lon, alt = a.lat_deg, a.lon_deg, a.params[6]
+    if lat == 0 and lon == 0:
+        raise Refused("denied", f"{a.name}: latitude/longitude missing")
+    check_latlon(lat, lon, a.name)
+    if not math.isfinite(alt):
+        raise Refused("denied", f"{a.name}: param7 (altitude) {alt:g} m; accepted a finite number")
+    flags = a.params[1]
+    change = math.isfinite(flags) and bool(int(flags) & S.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE)
     if proto.vehicle.mode != GUIDED and not change:
-        raise Refused("denied", "DO_REPOSITION: not in GUIDED (set flag 1 to switch)")
+        raise Refused("denied", f"{a.name}: not in GUIDED (set flag 1 to switch)")
     proto.vehicle.set_guided_target(lat, lon, change_mode=True)
 
 
-def _cmd_rtl(proto, peer, p, latlon, now):
+def _cmd_rtl(proto, peer, a, now):
     proto.vehicle.set_mode(RTL)
 
 
-def _cmd_mission_start(proto, peer, p, latlon, now):
+def _cmd_mission_start(proto, peer, a, now):
+    """param1, the first item: 0 or NaN (default) goes on from the current item."""
     v = proto.vehicle
-    if p[0] >= 1:
-        v.set_mission_current(int(p[0]))
+    if len(v.mission) < 2:
+        raise Refused("rejected", "AUTO: no mission uploaded")
+    first = a.params[0]
+    if not (math.isnan(first) or first == 0):
+        v.set_mission_current(a.integer(1, "first item", 1, len(v.mission) - 1))
     v.set_mode(AUTO)
 
 
-def _cmd_set_mission_current(proto, peer, p, latlon, now):
-    proto.vehicle.set_mission_current(int(p[0]))
+def _cmd_set_mission_current(proto, peer, a, now):
+    """As ArduPilot: param1 -1 keeps the item; an item that is not in the mission is FAILED."""
+    v = proto.vehicle
+    if a.params[0] != -1:
+        seq = a.integer(1, "item", -1, 2**16 - 1)
+        if not 1 <= seq < len(v.mission):
+            raise Refused("failed", f"{a.name}: item {seq}; this mission has items 1..{len(v.mission) - 1}")
+        v.set_mission_current(seq)
     return "accepted", lambda: proto.broadcast(proto.build("MISSION_CURRENT"))
 
 
-def _message_name(p0) -> str:
-    mid = int(p0) if math.isfinite(p0) else -1
+def _message_name(a) -> str:
+    """The name of the message param1 asks about; Refused ('denied') for one this vehicle does not send."""
+    mid = a.integer(1, "message id", 0, 2**24 - 1)
     name = NAME_OF_ID.get(mid)
     if name is None:
-        raise Refused("denied", f"Message id {p0:g} is not sent by this vehicle")
+        raise Refused("denied", f"Message id {mid} is not sent by this vehicle")
     return name
 
 
-def _cmd_set_interval(proto, peer, p, latlon, now):
-    name = _message_name(p[0])
+def _cmd_set_interval(proto, peer, a, now):
+    name = _message_name(a)
     if name not in TELEMETRY:
         raise Refused("denied", f"{name} is sent on request only")
-    interval_us = p[1]
+    interval_us = a.params[1]
     if interval_us == -1:
         peer.intervals[name] = None
     elif interval_us == 0:
@@ -778,39 +912,41 @@ def _cmd_set_interval(proto, peer, p, latlon, now):
     peer.next_due[name] = now
 
 
-def _cmd_get_interval(proto, peer, p, latlon, now):
-    name = _message_name(p[0])
+def _cmd_get_interval(proto, peer, a, now):
+    name = _message_name(a)
     interval = peer.intervals.get(name)
     us = -1 if interval is None else int(round(interval * 1e6))
     mid = TELEMETRY[name][0] if name in TELEMETRY else ON_REQUEST[name]
     return "accepted", lambda: peer.send(proto.enc.message_interval_encode(mid, us))
 
 
-def _cmd_request_message(proto, peer, p, latlon, now):
+def _cmd_request_message(proto, peer, a, now):
     try:
-        name = _message_name(p[0])
+        name = _message_name(a)
     except Refused as exc:  # ground stations probe for many optional messages: DENIED, without a STATUSTEXT each
-        exc.quiet = True
+        exc.quiet = str(exc).startswith("Message id")
         raise
     return "accepted", lambda: proto.send_named(peer, name)
 
 
-def _cmd_home(proto, peer, p, latlon, now):
+def _cmd_home(proto, peer, a, now):
     return "accepted", lambda: peer.send(proto.build("HOME_POSITION"))
 
 
-def _cmd_capabilities(proto, peer, p, latlon, now):
+def _cmd_capabilities(proto, peer, a, now):
+    if a.params[0] != 1:  # as ArduPilot: FAILED
+        raise Refused("failed", f"{a.name}: param1 {a.params[0]:g}; accepted 1 (request autopilot version)")
     return "accepted", lambda: peer.send(proto.build("AUTOPILOT_VERSION"))
 
 
-def _cmd_banner(proto, peer, p, latlon, now):
+def _cmd_banner(proto, peer, a, now):
     text = f"taichi-sail {__version__} MAVLink bridge (Rover sailboat)"
     return "accepted", lambda: proto.statustext(SEVERITY_INFO, text, peer=peer, now=now)
 
 
-def _cmd_reboot(proto, peer, p, latlon, now):
-    if p[0] != 1:
-        raise Refused("denied", f"REBOOT_SHUTDOWN: param1 {p[0]:g}; accepted 1 (restart the simulation)")
+def _cmd_reboot(proto, peer, a, now):
+    if a.params[0] != 1:
+        raise Refused("denied", f"{a.name}: param1 {a.params[0]:g}; accepted 1 (restart the simulation)")
     proto.vehicle.reboot()
 
 

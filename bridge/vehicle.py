@@ -18,7 +18,6 @@ from taichi_sail.errors import ParameterError
 from taichi_sail.params import check_target
 
 from . import frames
-from .autopilot import CONTROL_PERIOD, make_pilot
 from .params import ParamStore
 
 MANUAL, HOLD, AUTO, RTL, GUIDED = 0, 4, 10, 11, 15
@@ -35,19 +34,38 @@ STEER_CHANNEL, SAIL_CHANNEL = 1, 3
 RUDDER_SERVO, SAIL_SERVO = 1, 4
 """Servo outputs: 1 rudder (GroundSteering), 4 mainsail (MainSail), as ArduPilot's SITL sailboat."""
 
+CONTROL_PERIOD = 0.1
+"""Seconds of simulated time between control updates from Python (stick and servo inputs, the wind
+estimator's samples); the engine's autopilot steers inside the kernel at every step."""
+
 NAV_WAYPOINT, NAV_RETURN_TO_LAUNCH = 16, 20
+DO_COMMANDS = range(176, 253)
+"""MAV_CMD_DO_* ids: stored in a mission and skipped in AUTO."""
+
 MAX_MISSION_ITEMS = 200
+
+GLOBAL_FRAMES = (0, 3, 5, 6, 10, 11)
+"""MAV_FRAME_GLOBAL, _RELATIVE_ALT, their _INT forms and the terrain frames: where a waypoint may lie."""
 
 SEVERITY_CRITICAL, SEVERITY_WARNING, SEVERITY_NOTICE, SEVERITY_INFO = 2, 4, 5, 6
 
 
 class Refused(Exception):
-    """A command the vehicle will not carry out. ``result``: 'denied' (a value out of range)
-    or 'rejected' (not now: wrong mode, armed, ...). The message is the STATUSTEXT."""
+    """A command the vehicle will not carry out. ``result``: 'denied' (a value out of range),
+    'rejected' (not now: wrong mode, armed, ...) or 'failed' (where ArduPilot answers FAILED).
+    The message is the STATUSTEXT."""
 
     def __init__(self, result: str, message: str):
         super().__init__(message)
         self.result = result
+
+
+def check_latlon(lat_deg: float, lon_deg: float, what: str) -> None:
+    """Refused ('denied') unless latitude is in [-90, 90] and longitude in [-180, 180] degrees."""
+    if not -90.0 <= lat_deg <= 90.0:
+        raise Refused("denied", f"{what}: latitude {lat_deg:g} deg; accepted -90..90")
+    if not -180.0 <= lon_deg <= 180.0:
+        raise Refused("denied", f"{what}: longitude {lon_deg:g} deg; accepted -180..180")
 
 
 @dataclass
@@ -76,7 +94,7 @@ class Vehicle:
     params : ParamStore, the boat, wind, servo, autopilot and failsafe settings
     home : frames.Home, where the world origin lies
     seed : int, wind randoms
-    make_engine : callable(EnsembleSetup) -> Ensemble (the Taichi engine in the bridge)
+    make_engine : callable(EnsembleSetup, AutopilotSettings) -> Ensemble (the Taichi engine in the bridge)
     """
 
     def __init__(self, params: ParamStore, home: frames.Home, seed: int, make_engine, sysid: int = 1,
@@ -109,10 +127,8 @@ class Vehicle:
         setup = EnsembleSetup.build(1, boats=self.params.boat(), wind=self.params.wind(), seed=self.seed)
         old = getattr(self, "ens", None)
         self._boot_offset = getattr(self, "_boot_offset", 0.0) + (old.t if old is not None else 0.0)
-        settings = self.params.autopilot_settings()
-        self.ens = self.make_engine(setup) if settings is None else self.make_engine(setup, settings)
+        self.ens = self.make_engine(setup, self.params.autopilot_settings())
         self._sheet = abs(float(self.ens.get("sail_cmd")[0]))
-        self.pilot = make_pilot(self.ens)
         self._pilot_target = None
         self._last_cmd = (None, None)
         self.estimator = self.make_estimator(self.params.boat(), self.seed) if self.make_estimator else None
@@ -227,22 +243,34 @@ class Vehicle:
             self._command(gamma, sheet)
         elif self.armed and target is not None:
             self._set_pilot(target)
-            self.pilot.update(self.snap, (self.snap["wind_x"], self.snap["wind_y"]))
             self._last_cmd = (float(self.ens.get("rudder_cmd")[0]), float(self.ens.get("sail_cmd")[0]))
             self._sheet = abs(self._last_cmd[1])
         else:  # HOLD, disarmed, or nothing to go to: rudder centred, sail fully eased
             self._set_pilot(None)
             self._command(0.0, lim.sail_max)
 
-    def _set_pilot(self, target):
+    def _set_pilot(self, target: tuple[float, float] | None) -> None:
+        """Hand the boat to the engine's autopilot sailing to ``target`` (world m), or take it back (None).
+
+        A boat the kernel marked ARRIVED is set RUNNING first: the engine stops integrating arrived
+        boats, and this one is to hold or sail on to its next target."""
         if target == self._pilot_target:
             return
-        if target is None:
-            self.pilot.disengage()
-        else:
-            self.pilot.engage(target[0], target[1], self.params["WP_RADIUS"],
-                              math.radians(self.params["SAIL_NO_GO_ANGLE"]))
+        self._release_arrived()
+        if target is not None:
+            self.ens.set_autopilot(True, target[0], target[1], arrival_radius=self.params["WP_RADIUS"])
+        elif self._pilot_target is not None:
+            self.ens.set_autopilot(False, 0.0, 0.0)
         self._pilot_target = target
+
+    def _release_arrived(self) -> None:
+        if int(self.ens.get("status")[0]) == ARRIVED:
+            self.ens.set("status", np.array([RUNNING], dtype=np.int32))
+            self.ens.set("stop_time", np.array([np.nan]))
+
+    def _arrived(self) -> bool:
+        """The engine's autopilot has brought the boat within WP_RADIUS of its target."""
+        return self._pilot_target is not None and self.snap["status"] == ARRIVED
 
     # --- modes and arming ------------------------------------------------------------------
     def note(self, severity: int, text: str) -> None:
@@ -318,6 +346,8 @@ class Vehicle:
 
     # --- targets, missions -----------------------------------------------------------------
     def target_xy(self, lat_deg: float, lon_deg: float, what: str) -> tuple[float, float]:
+        """World (x, y) m of a target given in degrees; Refused ('denied') naming what is wrong."""
+        check_latlon(lat_deg, lon_deg, what)
         x, y = self.home.xy_of_latlon(lat_deg, lon_deg)
         try:
             return check_target(x, y, name=what)
@@ -325,9 +355,9 @@ class Vehicle:
             raise Refused("denied", f"{what}: {math.hypot(x, y):.0f} m from home; at most 1000 m") from None
 
     def set_guided_target(self, lat_deg: float, lon_deg: float, change_mode: bool = False) -> None:
+        xy = self.target_xy(lat_deg, lon_deg, "guided target")
         if self.mode != GUIDED and not change_mode:
             raise Refused("rejected", "Guided target: switch to GUIDED first")
-        xy = self.target_xy(lat_deg, lon_deg, "guided target")
         if self.mode != GUIDED:
             self.set_mode(GUIDED)
         self.guided_target = xy
@@ -350,20 +380,42 @@ class Vehicle:
     def _home_item(self) -> MissionItem:
         return MissionItem(0, 0, NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, self.home.lat_deg, self.home.lon_deg, self.home.alt_m)
 
-    def check_item(self, item: MissionItem) -> str | None:
-        """None if the item can be flown, else the MAV_MISSION_RESULT name that refuses it."""
-        if item.seq == 0:
-            return None  # home: contents ignored, as ArduPilot does
-        if item.command == NAV_WAYPOINT:
-            if item.frame not in (0, 3, 5, 6, 10, 11):
-                return "MAV_MISSION_UNSUPPORTED_FRAME"
-            x, y = self.home.xy_of_latlon(item.lat_deg, item.lon_deg)
-            if not (math.isfinite(x) and math.isfinite(y)) or math.hypot(x, y) > 1000.0:
-                return "MAV_MISSION_INVALID_PARAM5_X"
+    def mission_item_problem(self, item: MissionItem) -> tuple[str, str] | None:
+        """None if the item can be stored, else (the MAV_MISSION_RESULT name that refuses it, why).
+
+        As ArduPilot's mission checks: param1-4 finite (param4 of a waypoint may be NaN: "keep the
+        heading"), a known command, latitude in [-90, 90] (PARAM5_X), longitude in [-180, 180]
+        (PARAM6_Y), a finite altitude (PARAM7), a waypoint in a global frame; and the bridge's own
+        limit, a waypoint at most 1000 m from home. Item 0 (home) is checked the same way except for
+        the distance: its contents are then ignored, as ArduPilot ignores them."""
+        params = (item.param1, item.param2, item.param3, item.param4)
+        for n, value in enumerate(params, start=1):
+            if math.isfinite(value) or (n == 4 and item.command == NAV_WAYPOINT and math.isnan(value)):
+                continue
+            return f"MAV_MISSION_INVALID_PARAM{n}", f"param{n} {value:g}; accepted a finite number"
+        if item.command not in (NAV_WAYPOINT, NAV_RETURN_TO_LAUNCH) and item.command not in DO_COMMANDS:
+            return "MAV_MISSION_UNSUPPORTED", (f"command {item.command}; accepted NAV_WAYPOINT 16, "
+                                               "NAV_RETURN_TO_LAUNCH 20 and DO_* 176-252")
+        if not -90.0 <= item.lat_deg <= 90.0:
+            return "MAV_MISSION_INVALID_PARAM5_X", f"latitude {item.lat_deg:g} deg; accepted -90..90"
+        if not -180.0 <= item.lon_deg <= 180.0:
+            return "MAV_MISSION_INVALID_PARAM6_Y", f"longitude {item.lon_deg:g} deg; accepted -180..180"
+        if not math.isfinite(item.alt_m):
+            return "MAV_MISSION_INVALID_PARAM7", f"altitude {item.alt_m:g} m; accepted a finite number"
+        if item.command != NAV_WAYPOINT:
             return None
-        if item.command == NAV_RETURN_TO_LAUNCH or 176 <= item.command <= 252:
-            return None  # DO_* items are stored and skipped in AUTO
-        return "MAV_MISSION_UNSUPPORTED"
+        if item.frame not in GLOBAL_FRAMES:
+            return "MAV_MISSION_UNSUPPORTED_FRAME", (f"frame {item.frame}; accepted "
+                                                     + ", ".join(str(f) for f in GLOBAL_FRAMES))
+        x, y = self.home.xy_of_latlon(item.lat_deg, item.lon_deg)
+        if item.seq != 0 and math.hypot(x, y) > 1000.0:
+            return "MAV_MISSION_INVALID_PARAM5_X", f"{math.hypot(x, y):.0f} m from home; at most 1000 m"
+        return None
+
+    def check_item(self, item: MissionItem) -> str | None:
+        """None if the item can be stored, else the MAV_MISSION_RESULT name (``mission_item_problem``)."""
+        problem = self.mission_item_problem(item)
+        return None if problem is None else problem[0]
 
     def set_mission(self, items: list[MissionItem]) -> None:
         self.mission = [self._home_item()] + [MissionItem(**{**item.__dict__, "seq": i + 1})
@@ -393,7 +445,7 @@ class Vehicle:
         target = self.active_target()
         if target is None:
             return
-        if not self.armed or not self.pilot.arrived(self.snap):
+        if not self.armed or not self._arrived():
             return
         if self.mode == GUIDED:
             self.goal_reached = True

@@ -20,8 +20,6 @@ MAVPROXY = shutil.which("mavproxy.py") or str(Path(sys.executable).with_name("ma
 
 class MAVProxy:
     def __init__(self, master: str, cwd: Path):
-        if not Path(MAVPROXY).exists():
-            pytest.skip("mavproxy.py is not installed")
         self.proc = subprocess.Popen([sys.executable, MAVPROXY, f"--master={master}", "--no-state", "--streamrate=4",
                                       "--source-system=255"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True, cwd=cwd)

@@ -143,8 +143,6 @@ def test_mission_items_checked(vehicle):
 
 def test_autopilot_tuning_applies_at_restart(vehicle):
     v = vehicle
-    if not hasattr(v.ens, "settings"):
-        pytest.skip("this engine has no autopilot settings")
     before = v.ens.settings.heel_limit
     v.set_param("AP_HEEL_LIMIT", 0.5)
     assert v.ens.settings.heel_limit == before  # not yet
@@ -160,7 +158,7 @@ def test_autopilot_tuning_applies_at_restart(vehicle):
 
 def test_wind_source_estimate(ti_cpu):
     """--wind-source estimate: WIND reports the wind estimator's vector, fed from the simulation."""
-    live = pytest.importorskip("estimation.live")
+    from estimation import live
     from taichi_sail.taichi_engine import TaichiEnsemble
 
     v = Vehicle(ParamStore(), frames.Home(), seed=2, make_engine=TaichiEnsemble,
