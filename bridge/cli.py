@@ -7,7 +7,7 @@ import math
 import sys
 import time
 
-from taichi_sail.cli_common import (
+from taichi_sail.cli.common import (
     UsageError,
     add_boat_options,
     add_wind_options,
@@ -122,7 +122,7 @@ def _summary(protocol, vehicle, stats) -> str:
 
 
 def run(args) -> int:
-    from taichi_sail.params import check_real
+    from taichi_sail.model.params import check_real
 
     from . import frames
 
@@ -138,8 +138,8 @@ def run(args) -> int:
     store = _param_store(args, boat_from_args(args), wind_from_args(args), timeout)
 
     # the engine and the sockets only once every option is known to be good
-    from taichi_sail import runtime
-    from taichi_sail.taichi_engine import TaichiEnsemble
+    from taichi_sail.engines import runtime
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     from .links import open_link
     from .protocol import Protocol

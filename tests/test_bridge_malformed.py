@@ -58,7 +58,7 @@ class Station:
     budget is full again (the Taichi runtime must be initialised: the ``ti_cpu`` fixture)."""
 
     def __init__(self):
-        from taichi_sail.taichi_engine import TaichiEnsemble
+        from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
         self.log: list[str] = []
         self.vehicle = Vehicle(ParamStore(), HOME, seed=0, make_engine=TaichiEnsemble)

@@ -1,0 +1,307 @@
+"""What both engines share: the ensemble set-up, actuator limits, statuses and the API.
+
+An *ensemble* is N boats advanced together; one boat is an ensemble of one. Parameters
+(``EnsembleSetup``: boat designs, wind parameters and randoms, fixed for a run), state
+(one array per quantity, changed every step) and controls (commanded rudder and sail, the
+actual actuator angles that slew toward them) are kept apart.
+
+The step (both engines, identically):
+1. boats whose status is not RUNNING do nothing;
+2. the actual rudder and sail move toward their commands by at most rate * dt, then are
+   clamped to their limits, and are held through the step;
+3. one classical RK4 step of section 5, the wind evaluated at t, t + dt/2 and t + dt;
+4. a non-finite new state keeps the last finite state and sets NONFINITE; |beta| >= pi/2
+   sets CAPSIZED; both record the time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from taichi_sail.control.settings import (
+    AUTOPILOT_FLOATS,
+    AUTOPILOT_INTS,
+    DEFAULT_ANGLES,
+    MODE_HEADING,
+    MODE_MANUAL,
+    MODE_TARGET,
+    TABLE_WIDTH,
+    AutopilotSettings,
+    PolarAngles,
+)
+from taichi_sail.errors import ParameterError
+from taichi_sail.model.constants import START_RUDDER, START_SAIL, START_YAW
+from taichi_sail.model.params import BoatParams, WindParams, check_real
+from taichi_sail.model.physics import BOAT_COLUMNS, STATE_NAMES, boat_table
+from taichi_sail.model.wind import check_randoms, draw_randoms, frequencies_and_phases
+
+DEFAULT_DT = 0.02
+"""Default RK4 step, s. tests/test_integration.py shows halving it moves the reference
+boat's 120 s position by well under 1e-6 m."""
+
+RUNNING, ARRIVED, CAPSIZED, NONFINITE = 0, 1, 2, 3
+STATUS_NAMES = {RUNNING: "running", ARRIVED: "arrived", CAPSIZED: "capsized", NONFINITE: "nonfinite"}
+
+WIND_COLUMNS = ("mean", "std", "dir_std")
+
+
+@dataclass(frozen=True)
+class ActuatorLimits:
+    """Rudder and sail travel and slew rates (model-decisions.md: limits the seed does not give).
+
+    Defaults: |gamma| <= pi/4 and |delta| <= pi/2; the rudder turns at 1 rad/s (a full
+    sweep in about 1.6 s, like a small-boat tiller pilot), the sail at 0.5 rad/s (a sheet winch).
+    """
+
+    rudder_max: float = math.pi / 4.0
+    sail_max: float = math.pi / 2.0
+    rudder_rate: float = 1.0
+    sail_rate: float = 0.5
+
+    def __post_init__(self):
+        object.__setattr__(self, "rudder_max", check_real("rudder_max", self.rudder_max, 0.0, math.pi / 4.0))
+        object.__setattr__(self, "sail_max", check_real("sail_max", self.sail_max, 0.0, math.pi / 2.0))
+        object.__setattr__(self, "rudder_rate", check_real("rudder_rate", self.rudder_rate, 1e-6, 1e3))
+        object.__setattr__(self, "sail_rate", check_real("sail_rate", self.sail_rate, 1e-6, 1e3))
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.rudder_max, self.sail_max, self.rudder_rate, self.sail_rate])
+
+
+@dataclass
+class EnsembleSetup:
+    """Everything fixed for a run of N boats.
+
+    Attributes
+    ----------
+    boats : ndarray (N, len(BOAT_COLUMNS)) derived boat quantities, SI (``physics.boat_table``)
+    wind : ndarray (N, 3) wind parameters [mu_v m/s, sigma_v m/s, sigma_theta rad]
+    omega, phase : ndarray (N, 2, 16) wind frequencies rad/s and phases rad, [function, k-1]
+    dt : float, s
+    limits : ActuatorLimits
+    designs : list of the BoatParams per boat
+    unique_designs : the distinct designs, in order of first appearance
+    design_index : ndarray (N,) int32, each boat's index into unique_designs
+    """
+
+    boats: np.ndarray
+    wind: np.ndarray
+    omega: np.ndarray
+    phase: np.ndarray
+    dt: float
+    limits: ActuatorLimits
+    designs: list = field(repr=False)
+    unique_designs: list = field(default_factory=list, repr=False)
+    design_index: np.ndarray = field(default=None, repr=False)
+
+    def __post_init__(self):
+        if self.design_index is None:
+            order = {}
+            index = np.empty(len(self.designs), dtype=np.int32)
+            for i, d in enumerate(self.designs):
+                index[i] = order.setdefault(d, len(order))
+            self.unique_designs = list(order)
+            self.design_index = index
+
+    @property
+    def n_boats(self) -> int:
+        return self.boats.shape[0]
+
+    @classmethod
+    def build(cls, n_boats: int = 1, boats: BoatParams | Sequence[BoatParams] | None = None,
+              wind: WindParams | Sequence[WindParams] | None = None, seed: int = 0,
+              randoms=None, dt: float = DEFAULT_DT, limits: ActuatorLimits | None = None) -> EnsembleSetup:
+        """Set up ``n_boats`` boats.
+
+        ``boats`` and ``wind`` are one value for all or a sequence with one per boat;
+        ``randoms`` (2, 2, 16) or (N, 2, 2, 16) overrides the ones drawn from ``seed``.
+        """
+        if isinstance(n_boats, bool) or not isinstance(n_boats, (int, np.integer)) or not (1 <= n_boats <= 10**8):
+            raise ParameterError("boats", n_boats, "an integer in [1, 100000000]")
+        boats = BoatParams() if boats is None else boats
+        designs = [boats] * n_boats if isinstance(boats, BoatParams) else list(boats)
+        wind = WindParams() if wind is None else wind
+        winds = [wind] * n_boats if isinstance(wind, WindParams) else list(wind)
+        if len(designs) != n_boats or len(winds) != n_boats:
+            raise ParameterError("boats", n_boats, "one boat design and one wind per boat")
+        dt = check_real("dt", dt, 1e-5, 1.0)
+        if randoms is None:
+            r = draw_randoms(seed, n_boats)
+        else:
+            r = check_randoms(randoms, n_boats)
+            if r.shape[0] == 1 and n_boats > 1:
+                r = np.broadcast_to(r, (n_boats, *r.shape[1:]))
+        omega, phase = frequencies_and_phases(r)
+        if isinstance(wind, WindParams):
+            wind_table = np.broadcast_to(np.array([wind.mean, wind.std, wind.dir_std]), (n_boats, 3)).copy()
+        else:
+            wind_table = np.array([[w.mean, w.std, w.dir_std] for w in winds], dtype=np.float64)
+        if isinstance(boats, BoatParams):  # one design: derive it once, broadcast
+            table = np.broadcast_to(boat_table(boats), (n_boats, len(BOAT_COLUMNS))).copy()
+            extra = {"unique_designs": [boats], "design_index": np.zeros(n_boats, dtype=np.int32)}
+        else:
+            table, extra = boat_table(designs), {}
+        return cls(boats=table, wind=wind_table, omega=np.ascontiguousarray(omega),
+                   phase=np.ascontiguousarray(phase), dt=dt, limits=limits or ActuatorLimits(),
+                   designs=designs, **extra)
+
+
+def start_state(n_boats: int) -> dict[str, np.ndarray]:
+    """The seed's starting values (section 3.1) for N boats, and the autopilot's initial
+    state (manual mode, no target, no wind estimate yet), arrays (N,)."""
+    state = {name: np.zeros(n_boats) for name in STATE_NAMES}
+    state["alpha"][:] = START_YAW
+    state["rudder"] = np.full(n_boats, START_RUDDER)
+    state["sail"] = np.full(n_boats, START_SAIL)
+    state["rudder_cmd"] = state["rudder"].copy()
+    state["sail_cmd"] = state["sail"].copy()
+    state["stop_time"] = np.full(n_boats, np.nan)
+    for name in AUTOPILOT_FLOATS:
+        state[name] = np.zeros(n_boats)
+    state["arrival_radius"][:] = AutopilotSettings().arrival_radius
+    state["last_tack_time"][:] = -1e9
+    state["status"] = np.zeros(n_boats, dtype=np.int32)
+    for name in AUTOPILOT_INTS:
+        state[name] = np.zeros(n_boats, dtype=np.int32)
+    state["tack_side"][:] = 1
+    return state
+
+
+FLOAT_QUANTITIES = STATE_NAMES + ("rudder", "sail", "rudder_cmd", "sail_cmd", "stop_time") + AUTOPILOT_FLOATS
+INT_QUANTITIES = ("status",) + AUTOPILOT_INTS
+
+
+class Ensemble:
+    """Common API of the engines.
+
+    Attributes read through ``state()``/``get()``: the 8 state quantities (``STATE_NAMES``,
+    each (N,), SI, world frame), ``rudder`` and ``sail`` (actual angles, rad), their commands
+    ``rudder_cmd``/``sail_cmd``, ``status`` (N,) int and ``stop_time`` (N,) s (time at which
+    a boat stopped running, NaN while running). ``t`` is the simulated time, s.
+    """
+
+    engine_name = "base"
+
+    def __init__(self, setup: EnsembleSetup, settings: AutopilotSettings | None = None):
+        self.setup = setup
+        self.n_boats = setup.n_boats
+        self.dt = setup.dt
+        self.t = 0.0
+        self.steps_done = 0
+        self.settings = settings or AutopilotSettings()
+        self.settings_array = self.settings.as_array()
+        self.polar_table = np.tile(DEFAULT_ANGLES.as_row(), (len(setup.unique_designs), 1))
+        """The autopilot's polar data per distinct design, (n_designs, TABLE_WIDTH): beat angles and
+        run angles at POLAR_WIND_SPEEDS, then the sail table, rad (``PolarAngles.as_row``)."""
+
+    def _upload_autopilot_tables(self) -> None:
+        """Engines that keep copies of settings_array / polar_table elsewhere refresh them here."""
+
+    # --- to be provided by engines ---
+    def _advance(self, n_steps: int) -> None:
+        raise NotImplementedError
+
+    def get(self, name: str) -> np.ndarray:
+        raise NotImplementedError
+
+    def set(self, name: str, values) -> None:
+        raise NotImplementedError
+
+    # --- shared ---
+    def advance(self, n_steps: int = 1) -> None:
+        """Advance every running boat by ``n_steps`` RK4 steps of ``dt``."""
+        if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
+            raise ParameterError("n_steps", n_steps, "a non-negative integer")
+        if n_steps:
+            self._advance(int(n_steps))
+            self.steps_done += int(n_steps)
+            self.t = self.steps_done * self.dt
+
+    def command(self, rudder=None, sail=None) -> None:
+        """Set commanded rudder and/or sail angles, rad (scalar or (N,)), clamped to the limits."""
+        lim = self.setup.limits
+        if rudder is not None:
+            self.set("rudder_cmd", np.clip(np.broadcast_to(np.asarray(rudder, float), (self.n_boats,)),
+                                           -lim.rudder_max, lim.rudder_max))
+        if sail is not None:
+            self.set("sail_cmd", np.clip(np.broadcast_to(np.asarray(sail, float), (self.n_boats,)),
+                                         -lim.sail_max, lim.sail_max))
+
+    def _per_boat(self, values, dtype=float) -> np.ndarray:
+        return np.broadcast_to(np.asarray(values, dtype=dtype), (self.n_boats,))
+
+    def set_autopilot(self, enabled=True, target_x=0.0, target_y=0.0, arrival_radius=None) -> None:
+        """Sail boats to a target (world m) by the autopilot, or hand them back to ``command()``.
+
+        Scalars or (N,) arrays. A boat that had ARRIVED and gets a new target runs again.
+        """
+        from taichi_sail.model.params import check_target
+
+        enabled = self._per_boat(enabled, bool)
+        tx, ty = self._per_boat(target_x), self._per_boat(target_y)
+        for a, b in zip(tx[enabled], ty[enabled]):
+            check_target(float(a), float(b))
+        radius = self.settings.arrival_radius if arrival_radius is None else arrival_radius
+        radius = self._per_boat(radius)
+        if np.any(~np.isfinite(radius)) or np.any(radius <= 0.0):
+            raise ParameterError("arrival_radius", radius.tolist(), "positive metres")
+        mode = self.get("mode")
+        self.set("mode", np.where(enabled, MODE_TARGET, np.where(mode == MODE_TARGET, MODE_MANUAL, mode)))
+        self.set("target_x", np.where(enabled, tx, self.get("target_x")))
+        self.set("target_y", np.where(enabled, ty, self.get("target_y")))
+        self.set("arrival_radius", np.where(enabled, radius, self.get("arrival_radius")))
+        status = self.get("status")
+        self.set("status", np.where(enabled & (status == ARRIVED), RUNNING, status))
+
+    def set_heading_hold(self, heading, enabled=True) -> None:
+        """Hold a heading (rad, world frame) with the autopilot's rudder law; the sail stays at its command."""
+        enabled = self._per_boat(enabled, bool)
+        mode = self.get("mode")
+        self.set("heading_setpoint", np.where(enabled, self._per_boat(heading), self.get("heading_setpoint")))
+        self.set("mode", np.where(enabled, MODE_HEADING, np.where(mode == MODE_HEADING, MODE_MANUAL, mode)))
+
+    def set_autopilot_settings(self, settings: AutopilotSettings) -> None:
+        """Change the autopilot's tuning constants of a running ensemble (from the next step)."""
+        if not isinstance(settings, AutopilotSettings):
+            raise ParameterError("settings", settings, "an AutopilotSettings")
+        self.settings = settings
+        self.settings_array = settings.as_array()
+        self._upload_autopilot_tables()
+
+    def set_polar_angles(self, angles) -> None:
+        """The autopilot's polar data: one PolarAngles for every design, a list with one per
+        ``setup.unique_designs``, or an (n_designs, TABLE_WIDTH) array."""
+        if isinstance(angles, PolarAngles):
+            table = angles.as_row()
+        elif isinstance(angles, (list, tuple)):
+            table = np.stack([a.as_row() for a in angles])
+        else:
+            table = np.asarray(angles, dtype=np.float64)
+        n_designs = len(self.setup.unique_designs)
+        self.polar_table = np.ascontiguousarray(np.broadcast_to(table, (n_designs, TABLE_WIDTH)))
+        self._upload_autopilot_tables()
+
+    def state(self) -> np.ndarray:
+        """The state as an (N, 8) float64 array in ``STATE_NAMES`` order."""
+        return np.stack([self.get(n).astype(np.float64) for n in STATE_NAMES], axis=1)
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Copies of every per-boat quantity (FLOAT_QUANTITIES as float64, INT_QUANTITIES as int32)."""
+        out = {n: self.get(n).astype(np.float64) for n in FLOAT_QUANTITIES}
+        out.update({n: self.get(n).astype(np.int32) for n in INT_QUANTITIES})
+        return out
+
+    def wind_at(self, t: float | None = None) -> np.ndarray:
+        """True wind velocity of every boat at time t (default now), (N, 2) m/s, world frame."""
+        from taichi_sail.model.wind import wind_velocity
+
+        s = self.setup
+        t = self.t if t is None else t
+        return wind_velocity(t, s.omega, s.phase, s.wind[:, 0], s.wind[:, 1], s.wind[:, 2])
+
+    def boat_column(self, name: str) -> np.ndarray:
+        return self.setup.boats[:, BOAT_COLUMNS.index(name)]
