@@ -16,6 +16,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from taichi_sail.control.settings import AutopilotSettings
 from taichi_sail.errors import ParameterError
 from taichi_sail.model.params import BoatParams, WindParams
 
@@ -49,11 +50,7 @@ WIND_PARAM_NAMES = {"SIM_WIND_SPD": "mean", "SIM_WIND_SPD_SD": "std", "SIM_WIND_
 def autopilot_param_names() -> dict[str, str]:
     """MAVLink name -> field of the engine autopilot's tuning (taichi_sail.control.settings.AutopilotSettings),
     in SI units as there, one parameter per field (arrival_radius is WP_RADIUS). Derived from the
-    dataclass, so the table follows the autopilot as it changes. Empty without an engine autopilot."""
-    try:
-        from taichi_sail.control.settings import AutopilotSettings
-    except ImportError:
-        return {}
+    dataclass, so the table follows the autopilot as it changes."""
     names = {}
     for f in dataclasses.fields(AutopilotSettings):
         if f.name != "arrival_radius":
@@ -63,8 +60,6 @@ def autopilot_param_names() -> dict[str, str]:
 
 def _autopilot_bounds(field: str) -> tuple[float, float]:
     """The range (low, high), SI, that AutopilotSettings accepts for a field (its field metadata)."""
-    from taichi_sail.control.settings import AutopilotSettings
-
     return AutopilotSettings.ranges()[field]
 
 
@@ -89,14 +84,10 @@ def _table() -> tuple[ParamDef, ...]:
             ParamDef(f"SERVO{n}_TRIM", 1500, 800, 2200, integer=True, group="servo"),
             ParamDef(f"SERVO{n}_REVERSED", 0, 0, 1, integer=True, group="servo"),
         ]
-    ap_names = autopilot_param_names()
-    if ap_names:  # an engine without its own autopilot: the bridge's fallback pilot has no such tuning
-        from taichi_sail.control.settings import AutopilotSettings
-
-        settings = AutopilotSettings()
-        for pname, field in ap_names.items():
-            low, high = _autopilot_bounds(field)
-            rows.append(ParamDef(pname, getattr(settings, field), low, high, group="autopilot_tuning", doc=field))
+    settings = AutopilotSettings()
+    for pname, field in autopilot_param_names().items():
+        low, high = _autopilot_bounds(field)
+        rows.append(ParamDef(pname, getattr(settings, field), low, high, group="autopilot_tuning", doc=field))
     rows += [
         ParamDef("WP_RADIUS", 10.0, 1.0, 100.0, group="autopilot", doc="arrival radius, m"),
         ParamDef("FS_GCS_ENABLE", 1, 0, 1, integer=True, group="failsafe", doc="1: HOLD on GCS heartbeat loss"),
@@ -198,8 +189,6 @@ class ParamStore:
 
     def autopilot_settings(self, values: dict | None = None):
         """The engine autopilot's AutopilotSettings from the AP_* tuning parameters and WP_RADIUS."""
-        from taichi_sail.control.settings import AutopilotSettings
-
         names = {p.name: p.doc for p in PARAMS if p.group == "autopilot_tuning"}
         v = self.values if values is None else values
         kwargs = {field: v[pname] for pname, field in names.items()}
