@@ -105,6 +105,13 @@ PARAMS = _table()
 INDEX = {p.name: i for i, p in enumerate(PARAMS)}
 
 
+RETIRED_PARAMS = {
+    "SAIL_NO_GO_ANGLE": "the engine's autopilot takes its angles from the design's polar",
+}
+"""Parameters earlier versions had and wrote to ``--params`` files, with why they went: a file that
+still holds one loads (the value is ignored, with a note on stderr) and loses it on its next rewrite."""
+
+
 class ParamStore:
     """Values of ``PARAMS`` in a stable order; ``set`` validates; ``path`` persists as JSON."""
 
@@ -114,6 +121,7 @@ class ParamStore:
             self.values[name] = float(value)
         self.path = Path(path) if path else None
         self.loaded_from_file: dict[str, float] = {}
+        self.retired_in_file: list[str] = []
         if self.path is not None and self.path.exists():
             self._load()
 
@@ -125,6 +133,9 @@ class ParamStore:
         if not isinstance(data, dict):
             raise ParameterError("--params", str(self.path), "a JSON object {NAME: value}")
         for name, value in data.items():
+            if name in RETIRED_PARAMS and name not in INDEX:
+                self.retired_in_file.append(name)
+                continue
             if name not in INDEX:
                 raise ParameterError(f"{self.path}: {name}", value, "one of " + ", ".join(INDEX))
             if PARAMS[INDEX[name]].readonly:

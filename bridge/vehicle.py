@@ -412,7 +412,7 @@ class Vehicle:
             return "MAV_MISSION_INVALID_PARAM5_X", f"{math.hypot(x, y):.0f} m from home; at most 1000 m"
         return None
 
-    def check_item(self, item: MissionItem) -> str | None:
+    def mission_item_code(self, item: MissionItem) -> str | None:
         """None if the item can be stored, else the MAV_MISSION_RESULT name (``mission_item_problem``)."""
         problem = self.mission_item_problem(item)
         return None if problem is None else problem[0]

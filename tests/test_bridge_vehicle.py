@@ -1,5 +1,6 @@
 """The bridge's vehicle and message building, in process on the Taichi engine (no sockets)."""
 
+import json
 import math
 
 import pytest
@@ -126,15 +127,27 @@ def test_parameters_validate_and_persist(vehicle, tmp_path):
     assert again["BOAT_LENGTH"] == 9.5 and again["WP_RADIUS"] == 15.0 and again["SIM_WIND_SPD"] == 8.0
 
 
+def test_a_params_file_of_an_earlier_version_loads_without_its_retired_parameters(tmp_path):
+    path = tmp_path / "params.json"
+    path.write_text(json.dumps({"BOAT_LENGTH": 7.0, "SAIL_NO_GO_ANGLE": 45.0}))
+    store = ParamStore(path)
+    assert store["BOAT_LENGTH"] == 7.0 and store.retired_in_file == ["SAIL_NO_GO_ANGLE"]
+    store.save()
+    assert "SAIL_NO_GO_ANGLE" not in json.loads(path.read_text())
+    path.write_text(json.dumps({"NOT_A_PARAM": 1.0}))
+    with pytest.raises(ParameterError, match="NOT_A_PARAM"):
+        ParamStore(path)
+
+
 def test_mission_items_checked(vehicle):
     v = vehicle
     lat, lon = v.home.latlon(-50.0, -80.0)
     ok = MissionItem(1, 6, 16, 0, 1, 0, 0, 0, 0, lat, lon, 0)
-    assert v.check_item(ok) is None
+    assert v.mission_item_code(ok) is None
     far = MissionItem(1, 6, 16, 0, 1, 0, 0, 0, 0, *v.home.latlon(900.0, 900.0), 0)
-    assert v.check_item(far) == "MAV_MISSION_INVALID_PARAM5_X"
-    assert v.check_item(MissionItem(1, 1, 16, 0, 1, 0, 0, 0, 0, lat, lon, 0)) == "MAV_MISSION_UNSUPPORTED_FRAME"
-    assert v.check_item(MissionItem(1, 6, 84, 0, 1, 0, 0, 0, 0, lat, lon, 0)) == "MAV_MISSION_UNSUPPORTED"
+    assert v.mission_item_code(far) == "MAV_MISSION_INVALID_PARAM5_X"
+    assert v.mission_item_code(MissionItem(1, 1, 16, 0, 1, 0, 0, 0, 0, lat, lon, 0)) == "MAV_MISSION_UNSUPPORTED_FRAME"
+    assert v.mission_item_code(MissionItem(1, 6, 84, 0, 1, 0, 0, 0, 0, lat, lon, 0)) == "MAV_MISSION_UNSUPPORTED"
     v.set_mission([v.mission[0], ok])
     v.set_mode(AUTO)
     assert v.active_target() == pytest.approx((-80.0, -50.0), abs=1e-6)
