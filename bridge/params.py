@@ -1,7 +1,7 @@
 """The bridge's MAVLink parameters: a fixed, ordered table, validated sets, optional JSON file.
 
-Names follow ArduPilot Rover where it has one (SERVOn_*, WP_RADIUS, SAIL_NO_GO_ANGLE,
-FS_GCS_ENABLE, FS_GCS_TIMEOUT, ARMING_CHECK, SYSID_MYGCS, SYSID_THISMAV, SAIL_ENABLE);
+Names follow ArduPilot Rover where it has one (SERVOn_*, WP_RADIUS, FS_GCS_ENABLE,
+FS_GCS_TIMEOUT, ARMING_CHECK, SYSID_MYGCS, SYSID_THISMAV, SAIL_ENABLE);
 the boat and wind parameters of the seed get BOAT_* and SIM_WIND_* names (16 characters
 at most, as PARAM_VALUE allows). Units are those a ground station expects: metres,
 seconds, degrees for angles, microseconds for PWM.
@@ -16,6 +16,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from taichi_sail.control.settings import AutopilotSettings
 from taichi_sail.errors import ParameterError
 from taichi_sail.model.params import BoatParams, WindParams
 
@@ -49,11 +50,7 @@ WIND_PARAM_NAMES = {"SIM_WIND_SPD": "mean", "SIM_WIND_SPD_SD": "std", "SIM_WIND_
 def autopilot_param_names() -> dict[str, str]:
     """MAVLink name -> field of the engine autopilot's tuning (taichi_sail.control.settings.AutopilotSettings),
     in SI units as there, one parameter per field (arrival_radius is WP_RADIUS). Derived from the
-    dataclass, so the table follows the autopilot as it changes. Empty without an engine autopilot."""
-    try:
-        from taichi_sail.control.settings import AutopilotSettings
-    except ImportError:
-        return {}
+    dataclass, so the table follows the autopilot as it changes."""
     names = {}
     for f in dataclasses.fields(AutopilotSettings):
         if f.name != "arrival_radius":
@@ -63,8 +60,6 @@ def autopilot_param_names() -> dict[str, str]:
 
 def _autopilot_bounds(field: str) -> tuple[float, float]:
     """The range (low, high), SI, that AutopilotSettings accepts for a field (its field metadata)."""
-    from taichi_sail.control.settings import AutopilotSettings
-
     return AutopilotSettings.ranges()[field]
 
 
@@ -89,18 +84,12 @@ def _table() -> tuple[ParamDef, ...]:
             ParamDef(f"SERVO{n}_TRIM", 1500, 800, 2200, integer=True, group="servo"),
             ParamDef(f"SERVO{n}_REVERSED", 0, 0, 1, integer=True, group="servo"),
         ]
-    ap_names = autopilot_param_names()
-    if ap_names:  # an engine without its own autopilot: the bridge's fallback pilot has no such tuning
-        from taichi_sail.control.settings import AutopilotSettings
-
-        settings = AutopilotSettings()
-        for pname, field in ap_names.items():
-            low, high = _autopilot_bounds(field)
-            rows.append(ParamDef(pname, getattr(settings, field), low, high, group="autopilot_tuning", doc=field))
+    settings = AutopilotSettings()
+    for pname, field in autopilot_param_names().items():
+        low, high = _autopilot_bounds(field)
+        rows.append(ParamDef(pname, getattr(settings, field), low, high, group="autopilot_tuning", doc=field))
     rows += [
         ParamDef("WP_RADIUS", 10.0, 1.0, 100.0, group="autopilot", doc="arrival radius, m"),
-        ParamDef("SAIL_NO_GO_ANGLE", 45.0, 10.0, 90.0, group="autopilot",
-                 doc="no-go zone half angle of the bridge's fallback autopilot, deg"),
         ParamDef("FS_GCS_ENABLE", 1, 0, 1, integer=True, group="failsafe", doc="1: HOLD on GCS heartbeat loss"),
         ParamDef("FS_GCS_TIMEOUT", 5.0, 1.0, 120.0, group="failsafe", doc="GCS heartbeat timeout, s"),
         ParamDef("ARMING_CHECK", 1, 0, 2**24, integer=True, group="arming", doc="accepted; no check can fail"),
@@ -116,6 +105,13 @@ PARAMS = _table()
 INDEX = {p.name: i for i, p in enumerate(PARAMS)}
 
 
+RETIRED_PARAMS = {
+    "SAIL_NO_GO_ANGLE": "the engine's autopilot takes its angles from the design's polar",
+}
+"""Parameters earlier versions had and wrote to ``--params`` files, with why they went: a file that
+still holds one loads (the value is ignored, with a note on stderr) and loses it on its next rewrite."""
+
+
 class ParamStore:
     """Values of ``PARAMS`` in a stable order; ``set`` validates; ``path`` persists as JSON."""
 
@@ -125,6 +121,7 @@ class ParamStore:
             self.values[name] = float(value)
         self.path = Path(path) if path else None
         self.loaded_from_file: dict[str, float] = {}
+        self.retired_in_file: list[str] = []
         if self.path is not None and self.path.exists():
             self._load()
 
@@ -136,6 +133,9 @@ class ParamStore:
         if not isinstance(data, dict):
             raise ParameterError("--params", str(self.path), "a JSON object {NAME: value}")
         for name, value in data.items():
+            if name in RETIRED_PARAMS and name not in INDEX:
+                self.retired_in_file.append(name)
+                continue
             if name not in INDEX:
                 raise ParameterError(f"{self.path}: {name}", value, "one of " + ", ".join(INDEX))
             if PARAMS[INDEX[name]].readonly:
@@ -199,12 +199,8 @@ class ParamStore:
         return WindParams(mean=v["SIM_WIND_SPD"], std=v["SIM_WIND_SPD_SD"], dir_std=math.radians(v["SIM_WIND_DIR_SD"]))
 
     def autopilot_settings(self, values: dict | None = None):
-        """AutopilotSettings from the SAIL_* tuning parameters (None when the engine has no autopilot)."""
+        """The engine autopilot's AutopilotSettings from the AP_* tuning parameters and WP_RADIUS."""
         names = {p.name: p.doc for p in PARAMS if p.group == "autopilot_tuning"}
-        if not names:
-            return None
-        from taichi_sail.control.settings import AutopilotSettings
-
         v = self.values if values is None else values
         kwargs = {field: v[pname] for pname, field in names.items()}
         try:
