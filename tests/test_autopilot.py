@@ -119,6 +119,7 @@ def _numpy_lanes(start, setup, boat_of_lane, step0, n_steps, settings, polar_row
         q["status"] = np.where(running & ~finite, NONFINITE, np.where(capsized, CAPSIZED,
                                np.where(arrived, ARRIVED, q["status"])))
         q["stop_time"] = np.where(stopped, t + dt, q["stop_time"])
+        q["wind_x"], q["wind_y"] = np.where(running, w1[0], q["wind_x"]), np.where(running, w1[1], q["wind_y"])
     q.update({name: y[:, i] for i, name in enumerate(STATE_NAMES)})
     return q, events
 

@@ -123,14 +123,14 @@ def read_instruments(state: np.ndarray, wind_x: np.ndarray, wind_y: np.ndarray,
             "heel_rate": beta_dot, "apparent_wind_x": aw_x, "apparent_wind_y": aw_y}
 
 
-def numpy_autopilot(t: float, dt: float, running: np.ndarray, instruments: dict, orders: dict, memory: dict,
+def numpy_autopilot(t, dt: float, running: np.ndarray, instruments: dict, orders: dict, memory: dict,
                     rudder_cmd: np.ndarray, sail_cmd: np.ndarray, settings: np.ndarray, polar_rows: np.ndarray,
                     rudder_max: float, sail_max: float) -> tuple[np.ndarray, np.ndarray, dict]:
     """One control step of the autopilot for N boats (see the module docstring for the algorithm).
 
     Parameters
     ----------
-    t, dt : the time of this step and the step, s
+    t, dt : the time of this step (scalar, or (N,): each boat's own time) and the step, s
     running : (N,) bool, the boats still sailing (the others are left as they are)
     instruments : ``INSTRUMENTS`` -> (N,) arrays (``read_instruments``)
     orders : ``ORDER_FLOATS + ORDER_INTS`` -> (N,) arrays: mode, target, arrival radius, heading setpoint
