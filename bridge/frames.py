@@ -12,7 +12,7 @@ usual east-north-up reading of a counter-clockwise x-y plane). So:
 * north = y, east = x; v_north = vy, v_east = vx;
 * yaw (NED, rad, clockwise from north) = pi/2 - alpha; yawspeed = -alpha_dot;
 * roll (FRD) = -beta; rollspeed = -beta_dot; pitch = 0 (the model has no pitch);
-* the seed's start heading alpha = -pi/2 is due south (yaw 180 deg), and the mean wind,
+* the spec's start heading alpha = -pi/2 is due south (yaw 180 deg), and the mean wind,
   which blows toward world -x, blows from the east (WIND.direction 90 deg).
 
 Latitude and longitude come from local north/east metres as ArduPilot's
@@ -248,7 +248,7 @@ def sheeted_sail_angle(sheet: float, wind_from: float, current: float) -> float:
     ``wind_from``: angle the apparent wind comes from in the hull frame (rad, ccw, + from port);
     ``sheet``: the |delta| limit set by the mainsail servo. The sail chord's forward direction
     points toward the windward side (delta has the sign of wind_from: wind from port puts the
-    boom out to starboard, model-decisions.md), and |delta| is at most the wind angle itself
+    boom out to starboard, docs/model.md section 2), and |delta| is at most the wind angle itself
     (beyond that the sail would luff past the wind). Near a dead run (|wind_from| > 170 deg)
     the boom stays on the side it is on (``current``), so it does not flap across.
     """

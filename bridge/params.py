@@ -2,7 +2,7 @@
 
 Names follow ArduPilot Rover where it has one (SERVOn_*, WP_RADIUS, FS_GCS_ENABLE,
 FS_GCS_TIMEOUT, ARMING_CHECK, SYSID_MYGCS, SYSID_THISMAV, SAIL_ENABLE);
-the boat and wind parameters of the seed get BOAT_* and SIM_WIND_* names (16 characters
+the boat and wind parameters of the spec get BOAT_* and SIM_WIND_* names (16 characters
 at most, as PARAM_VALUE allows). Units are those a ground station expects: metres,
 seconds, degrees for angles, microseconds for PWM.
 """

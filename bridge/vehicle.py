@@ -123,7 +123,7 @@ class Vehicle:
 
     # --- simulation ---------------------------------------------------------------------
     def rebuild(self) -> None:
-        """Start the simulation again from the seed's start state with the current parameters."""
+        """Start the simulation again from the spec's start state with the current parameters."""
         setup = EnsembleSetup.build(1, boats=self.params.boat(), wind=self.params.wind(), seed=self.seed)
         old = getattr(self, "ens", None)
         self._boot_offset = getattr(self, "_boot_offset", 0.0) + (old.t if old is not None else 0.0)

@@ -52,7 +52,7 @@ def register_eval(sub) -> None:
     p.add_argument("--scenarios", default="all",
                    help="comma-separated: beam_reach, close_hauled, run, passage, or 'all' (default)")
     p.add_argument("--suites", default=None,
-                   help="comma-separated: goal (wind 8/1/0.2), sweep (winds drawn from the seed's ranges); "
+                   help="comma-separated: goal (wind 8/1/0.2), sweep (winds drawn from the spec's ranges); "
                         "default both (goal only with --quick)")
     p.add_argument("--runs", type=integer, default=None,
                    help="Monte-Carlo runs per scenario (default 6; 2 with --quick)")

@@ -1,7 +1,7 @@
 """``estimate-eval``: Monte-Carlo evaluation of the wind estimators against the engine's truth.
 
 For each suite (``goal``: wind 8 / 1 / 0.2, where the estimators have accuracy goals; ``sweep``: each run's
-wind drawn from the seed's ranges, mu_v in [4, 12], sigma_v in [0, 3], sigma_theta in
+wind drawn from the spec's ranges, mu_v in [4, 12], sigma_v in [0, 3], sigma_theta in
 [0, pi/4]) and each scenario, ``runs`` boats are sailed as one ensemble, their sensors
 simulated with seeded noise, and every estimator and baseline run on each boat's readings
 from a deliberately wrong start (``wrong_start``). Errors are taken against the recorded
@@ -79,7 +79,7 @@ def wrong_start(w_true0: np.ndarray) -> np.ndarray:
 
 
 def sweep_winds(seed: int, n: int) -> list[WindParams]:
-    """n winds drawn uniformly from the seed's ranges (numpy PCG64, seeded)."""
+    """n winds drawn uniformly from the spec's ranges (numpy PCG64, seeded)."""
     rng = np.random.default_rng([seed, 7])
     r = WindParams.ranges()
     return [WindParams(rng.uniform(*r["mean"]), rng.uniform(*r["std"]), rng.uniform(*r["dir_std"])) for _ in range(n)]

@@ -39,7 +39,7 @@ through (a boat that still stalls falls off and comes round the other way: a sid
 all the same)."""
 
 CLOSE_HAULED_TWA = math.radians(60.0)
-"""True-wind angle of the close-hauled legs, rad. The seed's boat makes almost no ground
+"""True-wind angle of the close-hauled legs, rad. The spec's boat makes almost no ground
 to windward at any angle (measured velocity made good upwind about 0 at 50 to 80 deg with
 this helmsman): 60 deg is where it still keeps way on and tacks reliably."""
 

@@ -14,7 +14,7 @@ controls    [rudder, sail] actual angles, rad            10 Hz      none (servo 
 
 The masthead wind sensor (``wind``, optional) reads the air moving past the masthead, in
 its own heeled frame: along the hull ``a_x`` and across the mast ``a_y cos(beta) - h_m
-beta_dot`` (``apparent_at_masthead``), where ``(a_x, a_y)`` is the seed's v_WH and h_m the
+beta_dot`` (``apparent_at_masthead``), where ``(a_x, a_y)`` is the spec's v_WH and h_m the
 masthead height above the waterline. The angle is where the apparent wind comes *from*,
 relative to the bow, port positive. The sensors see the engine's state and the true wind
 at the boat (``Ensemble.wind_at``), never the wind model's parameters or randoms.

@@ -15,7 +15,7 @@ ANGLE = st.floats(-math.pi, math.pi, allow_nan=False)
 @pytest.mark.parametrize("alpha, yaw_deg", [
     (0.0, 90.0),            # model +x is east
     (math.pi / 2, 0.0),     # model +y is north
-    (-math.pi / 2, 180.0),  # the seed's start heading: due south
+    (-math.pi / 2, 180.0),  # the spec's start heading: due south
     (math.pi, -90.0),       # west
     (math.pi / 4, 45.0),    # north-east
 ])
@@ -116,7 +116,7 @@ def test_sheet_pwm_round_trip(servo):
         assert abs(frames.pwm_from_sheet(frames.sheet_from_pwm(pwm, servo, smax), servo, smax) - pwm) <= 1
     assert frames.sheet_from_pwm(1000, ServoRange(), smax) == 0.0          # sheeted in
     assert frames.sheet_from_pwm(2000, ServoRange(), smax) == smax         # fully eased
-    assert frames.sheet_from_pwm(1500, ServoRange(), smax) == pytest.approx(math.pi / 4)  # the seed's start sail
+    assert frames.sheet_from_pwm(1500, ServoRange(), smax) == pytest.approx(math.pi / 4)  # the spec's start sail
 
 
 def test_sheeted_sail_goes_to_leeward():

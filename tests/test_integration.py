@@ -18,7 +18,7 @@ TRAJECTORY_COLUMNS = ("t",) + STATE_NAMES + ("rudder", "sail", "wind_x", "wind_y
 def still_air(setup):
     """Make a set-up's air still: mu_v = -800 makes softplus(mu_v + ...) exactly 0 in f64.
 
-    WindParams refuses mu_v < 4 (the seed's range), so the set-up's table is edited after validation;
+    WindParams refuses mu_v < 4 (the spec's range), so the set-up's table is edited after validation;
     this is test-only physics (no wind), not a user-reachable configuration."""
     setup.wind[:, 0] = -800.0
     setup.wind[:, 1] = 0.0
@@ -210,7 +210,7 @@ def test_mirrored_scenario_gives_the_mirrored_trajectory(ti_cpu, reference_rando
 
 
 def test_why_d6_exists_the_printed_rudder_sign_diverges():
-    """The default boat, gamma 0, delta pi/4, mu_v 8, sigma_v 0, RK4 dt 0.02: with the seed's printed
+    """The default boat, gamma 0, delta pi/4, mu_v 8, sigma_v 0, RK4 dt 0.02: with the spec's printed
     yaw-moment sign the rudder's drag feeds the yaw rate and the boat capsizes (or goes non-finite)
     within 20 s (measured: capsized at t = 2.92 s); with D6 it sails on, finite."""
     setup = EnsembleSetup.build(1, BoatParams(), WindParams(8.0, 0.0, 0.2), seed=0, dt=0.02)

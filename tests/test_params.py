@@ -1,4 +1,4 @@
-"""Parameters (seed section 2): the reference boat's derived attributes and the refusals."""
+"""Parameters (spec section 2): the reference boat's derived attributes and the refusals."""
 
 import dataclasses
 import math
@@ -11,7 +11,7 @@ from taichi_sail.errors import ParameterError
 from taichi_sail.model.params import DERIVED_ATTRIBUTES, BoatParams, WindParams, check_real, check_target
 from taichi_sail.model.wind import check_randoms
 
-# model-decisions.md, "Reference boat (test vector)", to the figures printed there
+# docs/model.md, section 3.2 (the reference boat), to the figures printed there
 REFERENCE_DERIVED = {
     "width": 2.4, "height": 0.8, "sail_area": 28.8, "sail_height": 6.57267, "boom_height": 0.657267,
     "keel_area": 1.728, "keel_length": 1.31453, "keel_depth": 1.31453, "rudder_area": 0.3888,
@@ -36,7 +36,7 @@ def test_all_sixteen_derived_attributes_of_the_reference_boat():
 
 
 def test_derived_attributes_closed_form():
-    """The same attributes computed by hand from the seed's table (with D1 and D2), to rounding."""
+    """The same attributes computed by hand from the spec's table (with D1 and D2), to rounding."""
     b = BoatParams()
     L, W, H, A_S = 8.0, 2.4, 0.8, 28.8
     H_S = 3 * math.sqrt(A_S / 6)           # D1

@@ -1,5 +1,5 @@
 """Section 5 dynamics: reference derivatives (NumPy twin and the Taichi ti.func), identities, the
-decisions that can be seen in a single derivative, and Hypothesis properties over the seed's ranges."""
+decisions that can be seen in a single derivative, and Hypothesis properties over the spec's ranges."""
 
 import math
 
@@ -251,7 +251,7 @@ def test_boat_columns_are_the_params_properties():
         assert table[2, i] == getattr(b, c)
 
 
-# --- Hypothesis, over the seed's parameter ranges -------------------------------------
+# --- Hypothesis, over the spec's parameter ranges -------------------------------------
 
 def ranged(name):
     lo, hi = BoatParams.ranges()[name]
@@ -293,7 +293,7 @@ def test_property_derived_attributes_are_positive_and_consistent(boat):
     assert boat.mass == pytest.approx(boat.hull_mass + boat.ballast_mass)
     assert boat.keel_length == boat.keel_depth
     assert boat.sail_lever > boat.height > 0  # the sail's centre is above the deck
-    # the boat floats: displaced water L W D_H rho_W equals the upper hull plus ballast... the seed's D_H
+    # the boat floats: displaced water L W D_H rho_W equals the upper hull plus ballast... the spec's D_H
     # is (H rho_B + M_B/(L W))/rho_W, so rho_W L W D_H = rho_B L W H + M_B
     assert 1000.0 * boat.length * boat.width * boat.hull_depth == pytest.approx(
         50.0 * boat.length * boat.width * boat.height + boat.ballast_mass, rel=1e-12)

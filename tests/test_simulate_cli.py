@@ -34,7 +34,7 @@ def test_header_rows_and_no_taichi_banner_on_stdout():
     assert rows.shape == (6, 13)
     np.testing.assert_allclose(rows[:, 0], [0.0, 0.2, 0.4, 0.6, 0.8, 1.0], atol=1e-12)
     assert np.all(np.isfinite(rows))
-    # the first row is the seed's start: at rest, alpha = -pi/2, rudder 0, sail pi/4
+    # the first row is the spec's start: at rest, alpha = -pi/2, rudder 0, sail pi/4
     np.testing.assert_allclose(rows[0, 1:11], [0, 0, 0, 0, -math.pi / 2, 0, 0, 0, 0, math.pi / 4])
 
 

@@ -1,4 +1,4 @@
-"""Geometry of the boat drawings (seed section 4): sizes at the drawing's scale, the ballast
+"""Geometry of the boat drawings (spec section 4): sizes at the drawing's scale, the ballast
 formula, angles in the top view. The SVG is parsed back, so the tests check what is drawn."""
 
 import math
@@ -77,12 +77,12 @@ def test_side_parts_match_the_seed_dimensions():
     zs = [z for _, z in rudder]
     xs = [x for x, _ in rudder]
     assert max(zs) == pytest.approx(-REF.hull_depth) and min(zs) == pytest.approx(-REF.hull_depth - REF.rudder_depth)
-    assert max(xs) - min(xs) == pytest.approx(math.sqrt(REF.rudder_area / 2))  # the seed's z
+    assert max(xs) - min(xs) == pytest.approx(math.sqrt(REF.rudder_area / 2))  # the spec's z
     assert abs(views.polygon_area(rudder)) == pytest.approx(REF.rudder_area)
     # the rudder's centre is as deep as the model's rudder lever, the keel's as its keel lever
     assert -views.polygon_centroid(rudder)[1] == pytest.approx(REF.rudder_lever)
     assert -views.polygon_centroid(keel)[1] == pytest.approx(REF.keel_lever)
-    # bow run is the seed's x = 3 (H + D_H) / 2: the hull bottom ends that far aft of the bow
+    # bow run is the spec's x = 3 (H + D_H) / 2: the hull bottom ends that far aft of the bow
     hull = g["hull"].points
     bottom_fwd = max(x for x, z in hull if z == pytest.approx(-REF.hull_depth))
     assert REF.length / 2 - bottom_fwd == pytest.approx(1.5 * (0.8 + 0.072))

@@ -145,7 +145,7 @@ class BoatSim:
 
     @_on_sim_thread
     def configure(self, setup: Setup) -> dict:
-        """A fresh boat at the seed's start with this set-up (the old one is dropped)."""
+        """A fresh boat at the spec's start with this set-up (the old one is dropped)."""
         from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
         ens = TaichiEnsemble(EnsembleSetup.build(1, setup.boat, setup.wind, seed=setup.seed))

@@ -1,7 +1,7 @@
-"""Boat, wind and target parameters (seed section 2), validated on creation.
+"""Boat, wind and target parameters (spec section 2), validated on creation.
 
 Every value is SI. The seven boat inputs are fields; the sixteen derived attributes of
-the seed's table are properties, so they can never go stale when a field is replaced
+the spec's table are properties, so they can never go stale when a field is replaced
 (``dataclasses.replace`` re-validates).
 """
 
@@ -39,9 +39,9 @@ def _ranged(default: float, low: float, high: float, unit: str, doc: str):
 
 @dataclass(frozen=True)
 class BoatParams:
-    """The seven boat parameters of seed section 2.1 and the attributes derived from them.
+    """The seven boat parameters of spec section 2.1 and the attributes derived from them.
 
-    Defaults are the reference boat of ``model-decisions.md``.
+    Defaults are the reference boat (docs/model.md, section 3).
     """
 
     length: float = _ranged(8.0, 5.0, 12.0, "m", "hull length L")
@@ -69,7 +69,7 @@ class BoatParams:
     def as_dict(self) -> dict[str, float]:
         return dataclasses.asdict(self)
 
-    # --- derived attributes, seed section 2.1 table, in its order ---
+    # --- derived attributes, spec section 2.1 table, in its order ---
     @property
     def width(self) -> float:
         """Beam W = (W/L) L, m."""
@@ -87,7 +87,7 @@ class BoatParams:
 
     @property
     def sail_height(self) -> float:
-        """Sail height H_S = 3 sqrt(A_S / 6), m (D1: the seed's S_A is A_S)."""
+        """Sail height H_S = 3 sqrt(A_S / 6), m (D1: the spec's S_A is A_S)."""
         return 3.0 * math.sqrt(self.sail_area / 6.0)
 
     @property
@@ -179,7 +179,7 @@ class BoatParams:
         return self.ballast_mass * GRAVITY * (self.hull_depth + self.keel_depth)
 
     def derived(self) -> dict[str, float]:
-        """The 16 derived attributes of the seed's table, by name."""
+        """The 16 derived attributes of the spec's table, by name."""
         return {name: getattr(self, name) for name in DERIVED_ATTRIBUTES}
 
 
@@ -192,7 +192,7 @@ DERIVED_ATTRIBUTES = (
 
 @dataclass(frozen=True)
 class WindParams:
-    """The three wind parameters of seed section 2.2 (defaults 8 m/s, 1 m/s, 0.2 rad)."""
+    """The three wind parameters of spec section 2.2 (defaults 8 m/s, 1 m/s, 0.2 rad)."""
 
     mean: float = _ranged(8.0, 4.0, 12.0, "m/s", "approximate speed mean mu_v")
     std: float = _ranged(1.0, 0.0, 3.0, "m/s", "approximate speed standard deviation sigma_v")

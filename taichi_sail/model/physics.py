@@ -1,8 +1,8 @@
-"""Forces and state derivative of seed section 5, NumPy, vectorized over N boats.
+"""Forces and state derivative of spec section 5, NumPy, vectorized over N boats.
 
 This is the NumPy twin: the oracle for the Taichi kernels in ``taichi_engine`` and the
-performance baseline. It is written from the seed and ``docs/model.md``, not from the
-kernel code. Frames and signs are those of ``model-decisions.md``: row vectors,
+performance baseline. It is written from the spec and ``docs/model.md``, not from the
+kernel code. Frames and signs are those of docs/model.md: row vectors,
 ``R(phi) = [[cos, sin], [-sin, cos]]``, world frame x, y; hull frame x forward, y to port.
 
 Every function takes arrays of shape (N,) (or scalars) and returns arrays of shape (N,)
@@ -88,7 +88,7 @@ def rotate(vx, vy, phi):
 
 
 def arg(vx, vy):
-    """Arg of seed section 5, read as atan2(y, x) in (-pi, pi] (D4)."""
+    """Arg of spec section 5, read as atan2(y, x) in (-pi, pi] (D4)."""
     return np.arctan2(vy, vx)
 
 
@@ -229,7 +229,7 @@ def yaw_moment(forces: Forces, alpha, alpha_dot, boat: BoatArrays, printed_rudde
     """Yaw moment, N m: -(L/2) (F_DR R(-alpha))_y - alpha_dot |alpha_dot| A_K rho_W / 4.
 
     D6: the rudder sits at the stern (-L/2), so its hull-frame side force turns the boat
-    with a minus sign; ``printed_rudder_sign=True`` uses the seed's printed + sign (only
+    with a minus sign; ``printed_rudder_sign=True`` uses the spec's printed + sign (only
     for the test that shows why D6 exists). D7: the damping opposes the rotation.
     """
     _, rudder_side = rotate(*forces.rudder, -alpha)

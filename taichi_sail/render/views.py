@@ -1,4 +1,4 @@
-"""Boat drawings (seed section 4) as SVG text: side and front views from the boat
+"""Boat drawings (spec section 4) as SVG text: side and front views from the boat
 parameters, a top view from a state, and the ensemble's fan of tracks and arrival histogram.
 
 Pure Python: no GUI toolkit, no web framework, no plotting library. Every drawing is made in
@@ -12,20 +12,20 @@ two layers, so tests can check the geometry without parsing pictures:
    view coordinates, m, of pixel (0, 0)); each part is named by ``data-part`` (not ``id``: a
    page shows several views at once) and carries its metre coordinates again in ``data-m``.
 
-Frames (model-decisions.md):
+Frames (docs/model.md, section 2):
 - side view: hull frame seen from starboard, X forward (bow to the right), Z up from the
   waterline; midships (the keel's centre of area) at X = 0;
 - front view: seen from ahead, looking aft; screen right is hull +y (port), Z up; roll
   beta > 0 moves the mast top to the right;
 - top view: world frame, x to the right, y up; heading [cos alpha, sin alpha].
 
-Choices where the seed's figures are lost (docs/views.md says why):
+Choices where the spec's figures are lost (docs/views.md says why):
 - the hull is L long at the deck, H above and D_H below the waterline, with a transom
-  stern and a straight raked bow whose horizontal run is the seed's x = 3 (H + D_H) / 2;
+  stern and a straight raked bow whose horizontal run is the spec's x = 3 (H + D_H) / 2;
 - the keel is a parallelogram L_K long (chord) and D_K deep under the hull bottom, its
-  foot swept aft by the seed's y = L_K / 2, its centre of area at midships; the ballast is
-  the seed's lead cylinder, L_K long and of radius r, centred on the keel's foot;
-- the rudder blade is D_R deep by the seed's z = sqrt(A_R / 2) chord (area A_R), hung on
+  foot swept aft by the spec's y = L_K / 2, its centre of area at midships; the ballast is
+  the spec's lead cylinder, L_K long and of radius r, centred on the keel's foot;
+- the rudder blade is D_R deep by the spec's z = sqrt(A_R / 2) chord (area A_R), hung on
   the transom from the hull bottom down;
 - the sail is a triangle, luff H_S on the mast from the boom at H_B above the deck, foot
   b = 2 A_S / H_S on the boom, so its area is A_S and its centroid height is the model's
@@ -46,7 +46,7 @@ from taichi_sail.model.constants import KEEL_WIDTH_FRACTION, RHO_LEAD, START_RUD
 from taichi_sail.model.params import BoatParams
 
 RUDDER_DRAWN_LENGTH = 1.0
-"""Length of the rudder line in the top view, l_r, m (seed section 4.3)."""
+"""Length of the rudder line in the top view, l_r, m (spec section 4.3)."""
 
 DEFAULT_ARRIVAL_RADIUS = 10.0
 """Radius of the target circle drawn when none is given, m (the autopilot's default)."""
@@ -96,17 +96,17 @@ def polygon_centroid(points: Sequence[tuple[float, float]]) -> tuple[float, floa
 
 
 def bow_run(p: BoatParams) -> float:
-    """Horizontal run of the raked bow, the seed's x = 3 (H + D_H) / 2, m."""
+    """Horizontal run of the raked bow, the spec's x = 3 (H + D_H) / 2, m."""
     return 1.5 * (p.height + p.hull_depth)
 
 
 def keel_sweep(p: BoatParams) -> float:
-    """Aft offset of the keel's foot from its root, the seed's y = L_K / 2, m."""
+    """Aft offset of the keel's foot from its root, the spec's y = L_K / 2, m."""
     return p.keel_length / 2.0
 
 
 def rudder_chord(p: BoatParams) -> float:
-    """Rudder chord, the seed's z = sqrt(A_R / 2), m (so chord times D_R is A_R)."""
+    """Rudder chord, the spec's z = sqrt(A_R / 2), m (so chord times D_R is A_R)."""
     return math.sqrt(p.rudder_area / 2.0)
 
 
@@ -121,12 +121,12 @@ def mast_position(p: BoatParams) -> float:
 
 
 def keel_thickness(p: BoatParams) -> float:
-    """Keel thickness in the front view, w = W / 30, m (seed section 4.2)."""
+    """Keel thickness in the front view, w = W / 30, m (spec section 4.2)."""
     return KEEL_WIDTH_FRACTION * p.width
 
 
 def ballast_radius(p: BoatParams) -> float:
-    """Radius of the lead ballast cylinder, r = sqrt(M_B / (pi rho L_K)) + w / 2, m (seed section 4.2).
+    """Radius of the lead ballast cylinder, r = sqrt(M_B / (pi rho L_K)) + w / 2, m (spec section 4.2).
 
     The cylinder is L_K long (the keel's chord), of lead (rho = 1.1e4 kg/m^3), wrapped in the
     keel's laminate of thickness w / 2.
@@ -221,7 +221,7 @@ def front_dimensions(p: BoatParams) -> dict[str, Shape]:
 
 
 def start_top_state() -> dict[str, float]:
-    """The seed's start (section 3.1) as a top-view state: x, y, alpha, beta, rudder, sail."""
+    """The spec's start (section 3.1) as a top-view state: x, y, alpha, beta, rudder, sail."""
     return {"x": 0.0, "y": 0.0, "alpha": START_YAW, "beta": 0.0, "rudder": START_RUDDER, "sail": START_SAIL}
 
 
@@ -435,7 +435,7 @@ def _corner_boats() -> list[BoatParams]:
 
 @lru_cache(maxsize=None)
 def envelope(view: str) -> tuple[float, float, float, float]:
-    """Bounds (m) covering the side or front view of every boat in the seed's ranges (its 128 corners;
+    """Bounds (m) covering the side or front view of every boat in the spec's ranges (its 128 corners;
     every dimension is monotone in each parameter), so a fixed frame shows all boats at one scale."""
     def geo(b):
         if view == "side":
@@ -460,8 +460,8 @@ def _waterline(c: Canvas) -> None:
 
 
 def side_view(p: BoatParams, width: int = 640, height: int = 440, fixed_frame: bool = False) -> str:
-    """Side view SVG (seed section 4.1), to scale. ``fixed_frame`` uses one scale for every boat
-    in the seed's ranges (the browser app, so a longer boat is drawn longer)."""
+    """Side view SVG (spec section 4.1), to scale. ``fixed_frame`` uses one scale for every boat
+    in the spec's ranges (the browser app, so a longer boat is drawn longer)."""
     shapes = side_geometry(p)
     dims = side_dimensions(p)
     bounds = envelope("side") if fixed_frame else _bounds([*shapes.values(), *dims.values()])
@@ -484,9 +484,9 @@ def side_view(p: BoatParams, width: int = 640, height: int = 440, fixed_frame: b
 
 def front_view(p: BoatParams, roll: float = 0.0, width: int = 300, height: int = 440,
                fixed_frame: bool = False, heel_room: float = 0.0) -> str:
-    """Front view SVG (seed section 4.2), to scale, seen from ahead; heeled by ``roll`` (rad).
+    """Front view SVG (spec section 4.2), to scale, seen from ahead; heeled by ``roll`` (rad).
 
-    ``fixed_frame`` uses one scale for every boat in the seed's ranges; ``heel_room`` (rad)
+    ``fixed_frame`` uses one scale for every boat in the spec's ranges; ``heel_room`` (rad)
     widens the frame so a heel up to that angle stays inside it (the live view while sailing).
     """
     shapes = front_geometry(p, roll)
@@ -555,9 +555,9 @@ def top_view(p: BoatParams, state: Mapping[str, float] | None = None, target: tu
              track: Iterable[tuple[float, float]] | None = None, wind: tuple[float, float] | None = None,
              arrival_radius: float = DEFAULT_ARRIVAL_RADIUS, bounds=None, width: int = 640, height: int = 480,
              detail: bool = True, label: str = "") -> str:
-    """Top view SVG (seed section 4.3) in the world frame: boat, track, target and wind arrow.
+    """Top view SVG (spec section 4.3) in the world frame: boat, track, target and wind arrow.
 
-    state : mapping with x, y, alpha, beta, rudder, sail (default: the seed's start)
+    state : mapping with x, y, alpha, beta, rudder, sail (default: the spec's start)
     target : (x, y) m, drawn as the arrival circle of ``arrival_radius``
     track : sequence of (x, y) m
     wind : true wind velocity (vx, vy) m/s, world frame; the arrow points where the wind blows
