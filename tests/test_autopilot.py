@@ -45,7 +45,7 @@ def _numpy_lanes(start, setup, boat_of_lane, step0, n_steps, settings, polar_row
     """The NumPy form of the autopilot, with the NumPy dynamics (``physics.derivative``) and the engines' step,
     run for ``n_steps`` from many starts at once: lane j is boat ``boat_of_lane[j]`` of ``setup`` started from
     ``start`` (name -> (L,) arrays) at step ``step0[j]``. Returns the quantities after the last step and the
-    events counted on the way (tacks, gybes, header tacks, shoots started)."""
+    events counted on the way (tacks, gybes, header tacks, steps with the sail depowered)."""
     from taichi_sail.control.numpy_autopilot import numpy_autopilot, read_instruments
     from taichi_sail.control.settings import (
         MEMORY_FLOATS,
@@ -55,7 +55,6 @@ def _numpy_lanes(start, setup, boat_of_lane, step0, n_steps, settings, polar_row
         POLAR_WIND_SPEEDS,
         SETTING_INDEX,
         ZONE_BEAT,
-        ZONE_SHOOT,
         wrap,
     )
     from taichi_sail.engines.api import ARRIVED, CAPSIZED, NONFINITE
@@ -69,7 +68,7 @@ def _numpy_lanes(start, setup, boat_of_lane, step0, n_steps, settings, polar_row
     q = {name: np.array(values) for name, values in start.items()}
     y = np.stack([q[n] for n in STATE_NAMES], axis=1)
     s = settings.as_array()
-    events = {"tacks": 0, "gybes": 0, "header tacks": 0, "shoots": 0}
+    events = {"tacks": 0, "gybes": 0, "header tacks": 0, "depowered": 0}
     lay = np.asarray(polar_angles.beat_course)
 
     def wind_at(t):
@@ -84,12 +83,15 @@ def _numpy_lanes(start, setup, boat_of_lane, step0, n_steps, settings, polar_row
         memory = {name: q[name] for name in MEMORY_FLOATS + MEMORY_INTS}
         q["rudder_cmd"], q["sail_cmd"], memory = numpy_autopilot(
             t, dt, running, instruments, {name: q[name] for name in ORDER_FLOATS + ORDER_INTS}, memory,
-            q["rudder_cmd"], q["sail_cmd"], s, polar_rows, lim.rudder_max, lim.sail_max)
+            q["rudder_cmd"], q["sail_cmd"], s, polar_rows, boat.masthead_height, lim.rudder_max, lim.sail_max)
         q.update(memory)
+        lee = np.sign(instruments["apparent_wind_y"] + boat.masthead_height * instruments["heel_rate"])
+        heel = lee * (instruments["heel"] + s[SETTING_INDEX["heel_lookahead"]] * instruments["heel_rate"])
+        steering = running & (q["mode"] == MODE_TARGET)
+        events["depowered"] += int((steering & (heel > s[SETTING_INDEX["heel_limit"]])).sum())
         tacked = q["tacks"] > before["tacks"]
         events["tacks"] += int(tacked.sum())
         events["gybes"] += int((q["gybes"] > before["gybes"]).sum())
-        events["shoots"] += int(((q["zone"] == ZONE_SHOOT) & (before["zone"] != ZONE_SHOOT)).sum())
         # a tack with the target short of the other tack's layline (and well inside the corridor): a header
         wind_from = np.arctan2(-q["wind_est_y"], -q["wind_est_x"])
         r = wrap(np.arctan2(q["target_y"] - y[:, 1], q["target_x"] - y[:, 0]) - wind_from)
@@ -126,7 +128,7 @@ def _numpy_lanes(start, setup, boat_of_lane, step0, n_steps, settings, polar_row
 
 def test_taichi_autopilot_matches_numpy_lane_by_lane_for_600_s(ti_cpu):
     """The two forms of the autopilot, lane by lane, over 600 s in which tacks (header tacks among them), gybes,
-    shoots and the pinch-and-foot cycle all occur: 24 boats of different designs in different winds (gusty,
+    depowering and the pinch-and-foot cycle all occur: 24 boats of different designs in different winds (gusty,
     and steady, where the cycle runs), targets in every direction and at several distances, a boat that
     arrives getting a new target. The Taichi engine sails the whole run; every second, the NumPy form restarts
     from the Taichi state and sails that second, and every per-boat quantity must agree. (Restarting each
@@ -144,7 +146,7 @@ def test_taichi_autopilot_matches_numpy_lane_by_lane_for_600_s(ti_cpu):
     settings = AutopilotSettings()
 
     def new_targets(count):
-        """60-400 m away: anywhere, close to abeam (where boats shoot) or deep downwind (where they gybe)."""
+        """60-400 m away: anywhere, close to abeam or deep downwind (where they gybe)."""
         kind = rng.integers(0, 3, count)
         side = rng.choice([-1.0, 1.0], count)
         a = np.choose(kind, [rng.uniform(-math.pi, math.pi, count), side * rng.uniform(1.4, 1.8, count),
@@ -182,7 +184,7 @@ def test_taichi_autopilot_matches_numpy_lane_by_lane_for_600_s(ti_cpu):
     cycling = [(s["status"] == RUNNING) & (s["foot_start_time"] < (step + chunk - 1) * setup.dt - 1e-6)
                for s, step in zip(ends, step0)]
     assert events["tacks"] >= 10 and events["gybes"] >= 3, events
-    assert events["header tacks"] >= 5 and events["shoots"] >= 2, events
+    assert events["header tacks"] >= 5 and events["depowered"] >= 1000, events
     assert np.any(cycling), "the pinch-and-foot cycle never ran"
     assert ((lanes["status"] == RUNNING) & (expect["status"] == ARRIVED)).sum() >= 10
 
@@ -389,39 +391,6 @@ def test_final_approach_steers_straight_at_a_close_target(ti_cpu, engine):
     np.testing.assert_array_equal(s["zone"], [0, 2])
 
 
-@pytest.mark.parametrize("engine", ["numpy", "taichi"])
-def test_boat_shoots_a_target_just_to_windward(ti_cpu, engine):
-    """Beating at full speed (about 3 m/s, steady 8 m/s wind) toward a target 40 m on and 17 m to
-    windward of its course: on the beat it would pass 17 m off (radius 10 m). Shooting (luffing
-    up, the momentum carrying the boat to windward) reaches it; with shooting off it misses."""
-    from taichi_sail.engines.taichi_engine import TaichiEnsemble
-
-    cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
-    results = {}
-    # without pinch and foot, which would start in this steady wind about 90 s in and pinch too
-    for label, settings in (("shoot", AutopilotSettings(pinch_max_gust=0.0)),
-                            ("no shoot", AutopilotSettings(shoot_coast=0.0, pinch_max_gust=0.0))):
-        e = cls(EnsembleSetup.build(1, wind=WindParams(8, 0, 0)), settings=settings)
-        e.set_polar_angles(REFERENCE_LIKE_ANGLES)
-        e.set_autopilot(True, 1000.0 * math.cos(WIND_FROM), 1000.0 * math.sin(WIND_FROM))
-        e.advance(int(round(90.0 / e.dt)))
-        s = e.snapshot()
-        course = math.atan2(s["vy"][0], s["vx"][0])
-        upwind = (math.cos(WIND_FROM), math.sin(WIND_FROM))
-        tx = s["x"][0] + 40.0 * math.cos(course) + 17.0 * upwind[0]
-        ty = s["y"][0] + 40.0 * math.sin(course) + 17.0 * upwind[1]
-        assert math.hypot(s["vx"][0], s["vy"][0]) > 2.5
-        e.set_autopilot(True, tx, ty)
-        closest = math.inf
-        for _ in range(40):
-            e.advance(int(round(1.0 / e.dt)))
-            s = e.snapshot()
-            closest = min(closest, math.hypot(tx - s["x"][0], ty - s["y"][0]))
-        results[label] = (s["status"][0], closest)
-    assert results["shoot"][0] == ARRIVED, results
-    assert results["no shoot"][0] == RUNNING and results["no shoot"][1] > 12.0, results
-
-
 def _steady_beat_quantities(n, gust):
     """A wind estimate and mean equal to the steady 8 m/s wind, and the given gust level."""
     w = WindParams(8, 0, 0)
@@ -449,11 +418,60 @@ def test_pinch_and_foot_cycle_runs_in_steady_wind_only(ti_cpu, engine):
     assert foot < gusty < pinch, s["rudder_cmd"]
     assert restarted == pytest.approx(foot)
     np.testing.assert_allclose(s["foot_start_time"], [0.0, -25.0, 0.0, 0.0])
-    # the pinch eases the sail only beyond pinch_heel_limit: at 45 deg of heel the gusty boat's is eased
-    q["beta"] = np.full(4, -math.radians(45.0))
-    s = _one_decision(cls, math.radians(55), math.radians(80), 3.0, np.zeros(4), 300.0, zone=1, side=1,
-                      quantities=q)
-    assert abs(s["sail_cmd"][3]) > abs(s["sail_cmd"][1]) + 0.1, s["sail_cmd"]
+
+
+@pytest.mark.parametrize("engine", ["numpy", "taichi"])
+def test_heel_running_up_lets_the_sail_go_along_the_apparent_wind(ti_cpu, engine):
+    """On a beam reach in steady 8 m/s: upright the sail is at its trim; with the heel to leeward predicted
+    (heel + heel_lookahead x heel rate) half a depower_span beyond heel_limit it is halfway from the trim to the
+    angle along the apparent wind at the hull, and beyond heel_limit + depower_span it lies along it (there the
+    sail has neither lift nor drag). Heeled as far to windward, it keeps its trim."""
+    from taichi_sail.control.settings import wrap
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
+
+    cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
+    st = AutopilotSettings()
+    speed, heading = 3.0, math.radians(90.0)
+    # the apparent wind at the hull for this state, hull frame: its side is the leeward side of the heel
+    alpha = WIND_FROM + heading
+    tws = math.log1p(math.exp(8.0))  # the steady wind's speed, softplus(mean)
+    wind = np.array([-tws * math.cos(WIND_FROM), -tws * math.sin(WIND_FROM)])
+    rel = wind - speed * np.array([math.cos(alpha), math.sin(alpha)])
+    aw_x = rel[0] * math.cos(alpha) + rel[1] * math.sin(alpha)
+    aw_y = -rel[0] * math.sin(alpha) + rel[1] * math.cos(alpha)
+    lee = math.copysign(1.0, aw_y)
+    rate = math.radians(10.0)  # rad/s toward leeward: the prediction looks heel_lookahead s ahead
+    beyond = np.array([-1.0, 0.5, 1.5])  # predicted heel beyond heel_limit, in depower spans
+    heel = lee * (st.heel_limit + beyond * st.depower_span - st.heel_lookahead * rate)
+    q = {"beta": np.append(heel, -heel[2]), "beta_dot": np.append(np.full(3, lee * rate), -lee * rate)}
+    s = _one_decision(cls, heading, heading, speed, np.full(4, heading), 300.0, zone=0, side=1, quantities=q)
+    trim = s["sail_cmd"][0]
+    along = trim + wrap(math.atan(aw_y / aw_x) - trim + math.pi / 2) % math.pi - math.pi / 2
+    assert abs(along - trim) > 0.3, (trim, along)  # the trim alone would keep driving (and heeling) the boat
+    np.testing.assert_allclose(s["sail_cmd"], [trim, trim + 0.5 * (along - trim), along, trim], atol=1e-9)
+
+
+def test_start_gust_knocks_fixed_sails_down_but_not_the_autopilots_sail(ti_cpu):
+    """The spec's start in 12 / 1.5 / 0.2 (at rest, sail at pi/4): the first gust knocks down several boats
+    whose sail stays where it is; with the autopilot sailing to a beam target, only the boats that the best
+    depowering there is (the sail let go along the apparent wind at full slew rate from t = 0) cannot keep up
+    capsize, and the autopilot keeps up every other one."""
+    from taichi_sail.analysis.knockdowns import start_knockdowns
+    from taichi_sail.engines.api import CAPSIZED
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
+
+    setup = EnsembleSetup.build(64, wind=WindParams(12, 1.5, 0.2), seed=2)
+    unavoidable = start_knockdowns(setup, TaichiEnsemble, seconds=10.0)
+    fixed = TaichiEnsemble(setup)
+    fixed.advance(500)
+    pilot = TaichiEnsemble(setup)
+    pilot.set_polar_angles(REFERENCE_LIKE_ANGLES)
+    pilot.set_autopilot(True, 0.0, -300.0)
+    pilot.advance(500)
+    fixed_down = fixed.get("status") == CAPSIZED
+    pilot_down = pilot.get("status") == CAPSIZED
+    assert fixed_down.sum() >= unavoidable.sum() + 4, (fixed_down.sum(), unavoidable.sum())
+    assert not (pilot_down & ~unavoidable).any(), np.flatnonzero(pilot_down & ~unavoidable)
 
 
 def test_taichi_matches_numpy_through_a_pinch(ti_cpu):
@@ -532,3 +550,22 @@ def test_every_setting_has_a_range_unit_group_and_doc_and_refuses_values_outside
         assert r["low"] <= r["default"] <= r["high"], r
         with pytest.raises(ParameterError, match=r["name"]):
             AutopilotSettings(**{r["name"]: r["high"] + 1.0})
+
+
+def test_polar_windward_mode_finds_more_than_any_steady_beat(ti_cpu):
+    """At 8 m/s: the steady beat of the finer grid makes more to windward than the coarse grid's best point, and
+    the windward mode (the heading held by a soft rudder alone, the boat in a cycle of bearing away and luffing
+    up) makes at least 0.035 m/s, more than the steady beat does."""
+    from taichi_sail.analysis.polar import compute_polar
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
+
+    windward = {"twa_deg": (35, 38, 41), "sail_deg": (40.0, 42.5, 45.0), "gains": (0.45,), "duration": 900.0,
+                "measure": 600.0}
+    p = compute_polar([BoatParams()], TaichiEnsemble, wind_speeds=(8.0,), twa_deg=range(60, 91, 5),
+                      sail_deg=(30, 35, 40), windward=windward)
+    angle, best = p.best_upwind()
+    assert best[0] >= 0.035, best
+    assert p.best_upwind_mode() == ["windward mode"]
+    assert angle[0] == p.windward["angle"][0, 0]
+    assert p.beat["vmg"][0, 0] > p.vmg_up[0, 0].max() + 0.005, (p.beat["vmg"], p.vmg_up.max())
+    assert p.beat["vmg"][0, 0] < p.windward["vmg"][0, 0]

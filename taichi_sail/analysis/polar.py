@@ -2,11 +2,21 @@
 
 Every (design, wind speed, true wind angle, sail angle) combination is one boat of a single
 ensemble launch. Each boat starts at rest on its heading, holds it with the autopilot's
-rudder law (MODE_HEADING) and a fixed sail, and is measured over the last
-``measure`` seconds of ``duration``: speed = |displacement| / measure (0 for a boat pushed
-backwards), and VMG = the displacement along the wind (toward where it comes from) / measure. The polar keeps, per
-point, the sail angle that gives the most speed; the best VMG angles keep the sail that
-gives the most VMG. The sail goes to leeward: delta = -sign(twa) |delta|.
+rudder law (MODE_HEADING) and a fixed sail, and is measured over the last ``measure`` seconds
+of ``duration``: speed = |displacement| / measure (0 for a boat pushed backwards), and VMG = the
+displacement along the wind (toward where it comes from) / measure. The polar keeps, per point,
+the sail angle that gives the most speed; the best VMG angles keep the sail that gives the most
+VMG. The sail goes to leeward: delta = -sign(twa) |delta|.
+
+Two searches to windward follow the grid, per design and wind speed:
+
+- the steady beat: the best upwind point of the grid refined on a finer grid around it
+  (``BEAT_REFINEMENT``). Close to its best, the steady upwind VMG of this boat changes by about its own
+  size per degree of heading, so the coarse grid alone misses it; the autopilot beats at this angle.
+- the windward mode (``WINDWARD_GRID``, optional): the heading held by a soft rudder, a gain on the
+  heading error alone, with no feed-forward and no damping. The boat then does not settle: it bears
+  away, gathers speed and luffs up again in a cycle of its own, and the cycle makes far more to
+  windward than any steady state. These runs are longer, so that the window covers many cycles.
 """
 
 from __future__ import annotations
@@ -28,6 +38,15 @@ from taichi_sail.model.params import BoatParams, WindParams
 TWA_DEG = tuple(range(0, 181, 5))
 SAIL_DEG = tuple(range(0, 91, 5))
 
+BEAT_REFINEMENT = {"twa_offsets_deg": tuple(range(-4, 5)), "sail_offsets_deg": tuple(np.arange(-5.0, 5.1, 1.25)),
+                   "duration": 420.0, "measure": 300.0}
+"""The steady beat's finer grid: 1 deg of heading and 1.25 deg of sail around the grid's best upwind point."""
+
+WINDWARD_GRID = {"twa_deg": tuple(range(20, 51, 3)), "sail_deg": tuple(np.arange(35.0, 55.1, 2.5)),
+                 "gains": (0.3, 0.45, 0.6), "duration": 900.0, "measure": 600.0}
+"""The windward mode's search: commanded true wind angle deg, sail deg, rudder gain rad/rad; runs of
+``duration`` s measured over the last ``measure`` s."""
+
 
 @dataclass
 class Polar:
@@ -35,8 +54,12 @@ class Polar:
 
     speed : (D, S, A) best speed over sail angles, m/s
     best_sail : (D, S, A) sail angle |delta| giving it, rad
-    vmg : (D, S, A) best VMG toward the wind over sail angles, m/s (negative: downwind)
-    vmg_sail : (D, S, A) |delta| giving the best upwind VMG at each point, rad
+    vmg_up, vmg_down : (D, S, A) best VMG toward / away from the wind over sail angles, m/s
+    status_ok : (D, S, A, K) runs that did not capsize
+    beat : the steady beat per (D, S): ``angle`` rad, ``vmg`` m/s, ``sail`` |delta| rad, ``course`` rad (the
+        course over ground made good, from the wind), ``refined_vmg`` (D, S, a, k) of the finer grid
+    windward : the windward mode per (D, S) (``angle``, ``vmg``, ``sail``, ``course``, ``gain`` rad/rad), or
+        None when not searched
     """
 
     designs: list
@@ -58,21 +81,29 @@ class Polar:
     vmg_up_course: np.ndarray = None
     """(D, S, A) angle, rad, between the wind and the course over ground of the best upwind-VMG
     run at each point (the heading's angle plus the leeway)."""
+    beat: dict = None
+    windward: dict = None
 
     def best_upwind(self, d: int = 0):
-        """Per wind speed: (angle rad, VMG m/s) of the best upwind VMG: the largest measured over
-        every angle and sail angle of the grid."""
+        """Per wind speed: (angle rad, VMG m/s) of the best upwind VMG found: the largest of the grid, the steady
+        beat and, where it was searched, the windward mode (its commanded angle)."""
         j = np.argmax(self.vmg_up[d], axis=1)
-        return self.twa[j], self.vmg_up[d][np.arange(len(j)), j]
+        angle, vmg = self.twa[j], self.vmg_up[d][np.arange(len(j)), j]
+        for mode in (self.beat, self.windward):
+            if mode is not None:
+                better = mode["vmg"][d] > vmg
+                angle, vmg = np.where(better, mode["angle"][d], angle), np.where(better, mode["vmg"][d], vmg)
+        return angle, vmg
 
-    def beat_index(self, d: int = 0) -> np.ndarray:
-        """Per wind speed, the index of the autopilot's beat angle: the best upwind VMG smoothed
-        over neighbouring angles (a 1-2-1 average), so that one lucky run among unsteady ones
-        (close to the wind this boat oscillates) does not set it."""
-        v = self.vmg_up[d]
-        smooth = v.copy()
-        smooth[:, 1:-1] = (v[:, :-2] + 2 * v[:, 1:-1] + v[:, 2:]) / 4
-        return np.argmax(smooth, axis=1)
+    def best_upwind_mode(self, d: int = 0) -> list[str]:
+        """Per wind speed, which search found ``best_upwind``: 'grid', 'steady beat' or 'windward mode'."""
+        names = []
+        for s in range(len(self.wind_speeds)):
+            found = {"grid": float(np.max(self.vmg_up[d, s])), "steady beat": float(self.beat["vmg"][d, s])}
+            if self.windward is not None:
+                found["windward mode"] = float(self.windward["vmg"][d, s])
+            names.append(max(found, key=found.get))
+        return names
 
     def best_downwind(self, d: int = 0):
         """Per wind speed: (angle rad, VMG m/s, positive downwind) of the best downwind VMG."""
@@ -80,9 +111,8 @@ class Polar:
         return self.twa[j], self.vmg_down[d][np.arange(len(j)), j]
 
     def autopilot_angles(self, d: int = 0) -> PolarAngles:
-        """Beat and run angles at POLAR_WIND_SPEEDS (interpolated over this polar's speeds)."""
-        ju = self.beat_index(d)
-        up = self.twa[ju]
+        """The autopilot's polar data at POLAR_WIND_SPEEDS (interpolated over this polar's speeds): the steady
+        beat, the best downwind VMG angle, and the sail table."""
         down, _ = self.best_downwind(d)
         twa_deg = np.degrees(self.twa)
         grid = np.arange(0, 181, TABLE_TWA_STEP_DEG)
@@ -92,21 +122,62 @@ class Polar:
                         axis=1)
         jd = np.argmax(self.vmg_down[d], axis=1)
         rows = np.arange(len(self.wind_speeds))
-        beat_sail = self.vmg_up_sail[d][rows, ju]
         run_sail = self.vmg_down_sail[d][rows, jd]
-        beat_course = self.vmg_up_course[d][rows, ju]
-        return PolarAngles(beat_angle=tuple(np.abs(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, up))),
-                           run_angle=tuple(np.abs(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, down))),
-                           beat_sail=tuple(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, beat_sail)),
-                           run_sail=tuple(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, run_sail)),
-                           sail=tuple(map(tuple, sail)),
-                           beat_course=tuple(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, beat_course)))
+
+        def at_speeds(values):
+            return tuple(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, values))
+
+        return PolarAngles(beat_angle=at_speeds(np.abs(self.beat["angle"][d])), run_angle=at_speeds(np.abs(down)),
+                           beat_sail=at_speeds(self.beat["sail"][d]), run_sail=at_speeds(run_sail),
+                           sail=tuple(map(tuple, sail)), beat_course=at_speeds(self.beat["course"][d]))
+
+
+def _heading_hold(designs, make_engine, design_of_run, speed_of_run, twa, sail, gain, duration, measure, dt):
+    """One ensemble launch of heading-hold runs in steady wind, one run per entry of the (n,) arrays: design
+    index, wind speed m/s, true wind angle rad, |sail| rad, rudder gain (0: the autopilot's rudder law).
+    Returns per run: speed m/s (0 if pushed backwards), upwind VMG m/s (-inf if capsized), course made good
+    from the wind rad, |heel| at the end rad, and whether it ran to the end."""
+    n = len(design_of_run)
+    winds = {v: WindParams(mean=float(v), std=0.0, dir_std=0.0) for v in np.unique(speed_of_run)}
+    setup = EnsembleSetup.build(n, [designs[i] for i in design_of_run], [winds[v] for v in speed_of_run], seed=0,
+                                dt=dt)
+    ens = make_engine(setup)
+    w = ens.wind_at(0.0)
+    wind_from = np.arctan2(-w[:, 1], -w[:, 0])
+    heading = wind_from + twa
+    signed_sail = np.where(twa == 0.0, sail, -np.sign(twa) * sail)
+    ens.set("alpha", heading)
+    ens.set("sail", signed_sail)
+    ens.command(sail=signed_sail)
+    ens.set_heading_hold(heading)
+    ens.set("heading_gain", gain)
+    ens.advance(int(round((duration - measure) / dt)))
+    x0, y0 = ens.get("x"), ens.get("y")
+    ens.advance(int(round(measure / dt)))
+    dx, dy = ens.get("x") - x0, ens.get("y") - y0
+    ok = ens.get("status") == RUNNING
+    forward = dx * np.cos(heading) + dy * np.sin(heading) > 0.0
+    return {"speed": np.where(ok & forward, np.hypot(dx, dy) / measure, 0.0),
+            "upwind": np.where(ok, (dx * np.cos(wind_from) + dy * np.sin(wind_from)) / measure, -np.inf),
+            "course": np.abs(wrap(np.arctan2(dy, dx) - wind_from)), "heel": np.abs(ens.get("beta")), "ok": ok}
+
+
+def _smoothed_argmax(values: np.ndarray, axis: int) -> np.ndarray:
+    """argmax along ``axis`` of a 1-2-1 average over neighbours: one lucky run among unsteady ones (close to
+    the wind this boat can oscillate) does not set the choice."""
+    v = np.moveaxis(values, axis, -1)
+    smooth = v.copy()
+    finite = np.where(np.isfinite(v), v, np.nanmin(np.where(np.isfinite(v), v, np.nan)) - 1.0)
+    smooth[..., 1:-1] = (finite[..., :-2] + 2 * finite[..., 1:-1] + finite[..., 2:]) / 4
+    return np.argmax(smooth, axis=-1)
 
 
 def compute_polar(designs: Sequence[BoatParams], make_engine, wind_speeds=POLAR_WIND_SPEEDS,
                   twa_deg=TWA_DEG, sail_deg=SAIL_DEG, duration: float = 420.0, measure: float = 300.0,
-                  dt: float = DEFAULT_DT, settings: AutopilotSettings | None = None, signed: bool = False) -> Polar:
-    """Run the heading-hold grid in one ensemble launch.
+                  dt: float = DEFAULT_DT, settings: AutopilotSettings | None = None, signed: bool = False,
+                  windward: dict | None = None) -> Polar:
+    """Run the heading-hold grid in one ensemble launch, then the steady beat's refinement (one launch) and,
+    with ``windward`` (e.g. ``WINDWARD_GRID``), the windward mode's search (one launch).
 
     ``make_engine(setup)`` builds the engine. ``signed=True`` also runs negative angles
     (the other tack), returned as twa in [-180, 180] (for the symmetry check).
@@ -118,51 +189,76 @@ def compute_polar(designs: Sequence[BoatParams], make_engine, wind_speeds=POLAR_
     sails = np.radians(np.asarray(sail_deg, dtype=np.float64))
     speeds = np.asarray(wind_speeds, dtype=np.float64)
     D, S, A, K = len(designs), len(speeds), len(twa), len(sails)
-    grid = np.meshgrid(np.arange(D), np.arange(S), np.arange(A), np.arange(K), indexing="ij")
-    d_i, s_i, a_i, k_i = (g.ravel() for g in grid)
-    n = d_i.size
-    boats = [designs[i] for i in d_i]
-    winds_by_speed = [WindParams(mean=float(v), std=0.0, dir_std=0.0) for v in speeds]
-    winds = [winds_by_speed[i] for i in s_i]
-    setup = EnsembleSetup.build(n, boats, winds, seed=0, dt=dt)
-    ens = make_engine(setup)
-    w = ens.wind_at(0.0)
-    wind_from = np.arctan2(-w[:, 1], -w[:, 0])
-    heading = wind_from + twa[a_i]
-    sail = -np.sign(twa[a_i]) * sails[k_i]
-    sail = np.where(twa[a_i] == 0.0, sails[k_i], sail)
-    ens.set("alpha", heading)
-    ens.set("sail", sail)
-    ens.command(sail=sail)
-    ens.set_heading_hold(heading)
-    settle_steps = int(round((duration - measure) / dt))
-    measure_steps = int(round(measure / dt))
-    ens.advance(settle_steps)
-    x0, y0 = ens.get("x"), ens.get("y")
-    ens.advance(measure_steps)
-    dx, dy = ens.get("x") - x0, ens.get("y") - y0
-    ok = ens.get("status") == RUNNING
-    forward = dx * np.cos(heading) + dy * np.sin(heading) > 0.0
-    speed = np.where(forward, np.hypot(dx, dy) / measure, 0.0)
-    upwind = (dx * np.cos(wind_from) + dy * np.sin(wind_from)) / measure
-    course = np.abs(wrap(np.arctan2(dy, dx) - wind_from)).reshape(D, S, A, K)
-    speed = np.where(ok, speed, 0.0).reshape(D, S, A, K)
-    upwind = np.where(ok, upwind, -np.inf).reshape(D, S, A, K)
+    d_i, s_i, a_i, k_i = (g.ravel() for g in np.meshgrid(np.arange(D), np.arange(S), np.arange(A), np.arange(K),
+                                                          indexing="ij"))
+    runs = _heading_hold(designs, make_engine, d_i, speeds[s_i], twa[a_i], sails[k_i], np.zeros(d_i.size),
+                         duration, measure, dt)
+    speed = runs["speed"].reshape(D, S, A, K)
+    upwind = runs["upwind"].reshape(D, S, A, K)
+    course = runs["course"].reshape(D, S, A, K)
     kbest = np.argmax(speed, axis=3)
     limit = (settings or AutopilotSettings()).heel_limit
-    heel_ok = (np.abs(ens.get("beta")) <= limit).reshape(D, S, A, K)
+    heel_ok = (runs["heel"] <= limit).reshape(D, S, A, K)
     capped = np.where(heel_ok, speed, -1.0)
     kcapped = np.where(heel_ok.any(axis=3), np.argmax(capped, axis=3), kbest)
     kup = np.argmax(upwind, axis=3)
-    return Polar(sail_table=sails[kcapped], vmg_up_sail=sails[kup],
-                 vmg_up_course=np.take_along_axis(course, kup[..., None], 3)[..., 0],
-                 vmg_down_sail=sails[np.argmax(np.where(np.isfinite(upwind), -upwind, -np.inf), axis=3)],
-                 designs=designs, wind_speeds=speeds, twa=twa, sails=sails,
-                 speed=np.take_along_axis(speed, kbest[..., None], 3)[..., 0],
-                 best_sail=sails[kbest],
-                 vmg_up=upwind.max(axis=3),
-                 vmg_down=np.where(np.isfinite(upwind), -upwind, -np.inf).max(axis=3),
-                 status_ok=ok.reshape(D, S, A, K))
+    vmg_up = upwind.max(axis=3)
+    polar = Polar(sail_table=sails[kcapped], vmg_up_sail=sails[kup],
+                  vmg_up_course=np.take_along_axis(course, kup[..., None], 3)[..., 0],
+                  vmg_down_sail=sails[np.argmax(np.where(np.isfinite(upwind), -upwind, -np.inf), axis=3)],
+                  designs=designs, wind_speeds=speeds, twa=twa, sails=sails,
+                  speed=np.take_along_axis(speed, kbest[..., None], 3)[..., 0],
+                  best_sail=sails[kbest], vmg_up=vmg_up,
+                  vmg_down=np.where(np.isfinite(upwind), -upwind, -np.inf).max(axis=3),
+                  status_ok=runs["ok"].reshape(D, S, A, K))
+    positive = twa >= 0.0
+    j = np.flatnonzero(positive)[_smoothed_argmax(vmg_up[:, :, positive], axis=2)]
+    centre_twa = np.abs(twa[j])
+    centre_sail = np.take_along_axis(polar.vmg_up_sail, j[..., None], 2)[..., 0]
+    polar.beat = _steady_beat(designs, make_engine, speeds, centre_twa, centre_sail, dt)
+    if windward is not None:
+        polar.windward = _windward_mode(designs, make_engine, speeds, windward, dt)
+    return polar
+
+
+def _steady_beat(designs, make_engine, speeds, centre_twa, centre_sail, dt) -> dict:
+    """The finer grid (``BEAT_REFINEMENT``) around each (design, speed)'s best upwind point of the grid."""
+    r = BEAT_REFINEMENT
+    da = np.radians(np.asarray(r["twa_offsets_deg"], dtype=float))
+    dk = np.radians(np.asarray(r["sail_offsets_deg"], dtype=float))
+    D, S, A, K = len(designs), len(speeds), len(da), len(dk)
+    d_i, s_i, a_i, k_i = (g.ravel() for g in np.meshgrid(np.arange(D), np.arange(S), np.arange(A), np.arange(K),
+                                                          indexing="ij"))
+    twa = np.clip(centre_twa[d_i, s_i] + da[a_i], 0.0, np.pi)
+    sail = np.clip(centre_sail[d_i, s_i] + dk[k_i], 0.0, np.pi / 2)
+    runs = _heading_hold(designs, make_engine, d_i, speeds[s_i], twa, sail, np.zeros(d_i.size), r["duration"],
+                         r["measure"], dt)
+    upwind = runs["upwind"].reshape(D, S, A, K)
+    kbest = np.argmax(upwind, axis=3)
+    per_angle = np.take_along_axis(upwind, kbest[..., None], 3)[..., 0]
+    a = _smoothed_argmax(per_angle, axis=2)
+    k = np.take_along_axis(kbest, a[..., None], 2)[..., 0]
+    pick = np.ravel_multi_index((np.arange(D)[:, None], np.arange(S)[None, :], a, k), (D, S, A, K))
+    return {"angle": twa[pick], "sail": sail[pick], "vmg": runs["upwind"][pick], "course": runs["course"][pick],
+            "refined_vmg": upwind}
+
+
+def _windward_mode(designs, make_engine, speeds, grid: dict, dt) -> dict:
+    """The windward mode's search: every (commanded angle, sail, gain) of ``grid`` per design and speed."""
+    twa = np.radians(np.asarray(grid["twa_deg"], dtype=float))
+    sails = np.radians(np.asarray(grid["sail_deg"], dtype=float))
+    gains = np.asarray(grid["gains"], dtype=float)
+    D, S = len(designs), len(speeds)
+    d_i, s_i, a_i, k_i, g_i = (g.ravel() for g in np.meshgrid(np.arange(D), np.arange(S), np.arange(len(twa)),
+                                                               np.arange(len(sails)), np.arange(len(gains)),
+                                                               indexing="ij"))
+    runs = _heading_hold(designs, make_engine, d_i, speeds[s_i], twa[a_i], sails[k_i], gains[g_i],
+                         grid["duration"], grid["measure"], dt)
+    upwind = runs["upwind"].reshape(D, S, -1)
+    best = np.argmax(upwind, axis=2)
+    pick = np.ravel_multi_index((np.arange(D)[:, None], np.arange(S)[None, :], best), upwind.shape)
+    return {"angle": twa[a_i[pick]], "sail": sails[k_i[pick]], "gain": gains[g_i[pick]],
+            "vmg": runs["upwind"][pick], "course": runs["course"][pick]}
 
 
 # --- the autopilot's cache: one polar per boat design --------------------------------------
@@ -173,9 +269,10 @@ def _cache_dir() -> Path:
     return Path(base) / "polar"
 
 
-CALIBRATION_SETTINGS = ("k_p", "k_d", "heel_limit", "heel_ease", "wind_time_constant", "mean_wind_time_constant",
+CALIBRATION_SETTINGS = ("k_p", "k_d", "heel_limit", "depower_span", "heel_lookahead", "wind_time_constant",
+                        "mean_wind_time_constant",
                         "foot_angle", "foot_time", "pinch_angle_light", "pinch_angle_strong", "pinch_time_light",
-                        "pinch_time_strong", "pinch_wind_light", "pinch_wind_strong", "pinch_heel_limit")
+                        "pinch_time_strong", "pinch_wind_light", "pinch_wind_strong")
 """The autopilot settings a design's cached polar data depends on: the heading-hold runs use the
 rudder law and the heel limit, the pinch-and-foot calibration sails the beat with these."""
 
@@ -183,8 +280,9 @@ rudder law and the heel limit, the pinch-and-foot calibration sails the beat wit
 def _cache_key(design: BoatParams, settings: AutopilotSettings, dt: float) -> str:
     payload = json.dumps({"boat": design.as_dict(), "dt": dt,
                           "settings": {name: getattr(settings, name) for name in CALIBRATION_SETTINGS},
-                          "grid": [POLAR_WIND_SPEEDS, TWA_DEG, AUTOPILOT_POLAR_GRID, CYCLE_CALIBRATION],
-                          "version": 9}, sort_keys=True)
+                          "grid": [POLAR_WIND_SPEEDS, TWA_DEG, AUTOPILOT_POLAR_GRID, BEAT_REFINEMENT,
+                                   CYCLE_CALIBRATION],
+                          "version": 10}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:24]
 
 

@@ -301,7 +301,7 @@ def _write_sweep(staging, result, designs, sweeps, realizations, inputs, wall) -
 
 
 def run_polar_command(args) -> int:
-    from taichi_sail.analysis.polar import compute_polar
+    from taichi_sail.analysis.polar import WINDWARD_GRID, compute_polar
     from taichi_sail.render.plots import polar_png
 
     boat = boat_from_args(args)
@@ -317,7 +317,7 @@ def run_polar_command(args) -> int:
     with Staging(args.out) as staging:
         t0 = time.perf_counter()
         polar = compute_polar([boat], lambda s: make_engine(s), wind_speeds=speeds, duration=duration,
-                              measure=measure, dt=args.dt, signed=args.both_tacks)
+                              measure=measure, dt=args.dt, signed=args.both_tacks, windward=WINDWARD_GRID)
         wall = time.perf_counter() - t0
         twa_deg = np.degrees(polar.twa)
         pos = twa_deg >= -1e-9
@@ -331,9 +331,18 @@ def run_polar_command(args) -> int:
                                  f"{polar.vmg_down[0, s, a]:.4f}"])
         best = {}
         up_a, up_v = polar.best_upwind()
+        up_mode = polar.best_upwind_mode()
         dn_a, dn_v = polar.best_downwind()
         for s, v in enumerate(speeds):
             best[f"{v:g}"] = {"upwind_angle_deg": float(abs(np.degrees(up_a[s]))), "upwind_vmg": float(up_v[s]),
+                              "upwind_mode": up_mode[s],
+                              "steady_beat": {"angle_deg": float(np.degrees(polar.beat["angle"][0, s])),
+                                              "sail_deg": float(np.degrees(polar.beat["sail"][0, s])),
+                                              "vmg": float(polar.beat["vmg"][0, s])},
+                              "windward_mode": {"angle_deg": float(np.degrees(polar.windward["angle"][0, s])),
+                                                "sail_deg": float(np.degrees(polar.windward["sail"][0, s])),
+                                                "rudder_gain": float(polar.windward["gain"][0, s]),
+                                                "vmg": float(polar.windward["vmg"][0, s])},
                               "downwind_angle_deg": float(abs(np.degrees(dn_a[s]))), "downwind_vmg": float(dn_v[s])}
         summary = {"boat": boat.as_dict(), "wind_speeds": speeds, "best_vmg": best, "wall_seconds": wall,
                    "boats_in_launch": int(polar.status_ok.size), "duration": duration, "measure": measure,
@@ -350,10 +359,10 @@ def run_polar_command(args) -> int:
         polar_png(staging.path("polar.png"), polar.twa[pos], np.array(speeds), polar.speed[0][:, pos],
                   f"polar, L = {boat.length:g} m (speed m/s)")
         staging.commit_json("polar.json", summary)
-    print("wind m/s   best upwind: angle  VMG m/s   best downwind: angle  VMG m/s")
+    print("wind m/s   best upwind: angle  VMG m/s  (found by)       best downwind: angle  VMG m/s")
     for k, b in best.items():
-        print(f"{k:>8}   {b['upwind_angle_deg']:17.0f}  {b['upwind_vmg']:7.3f}   {b['downwind_angle_deg']:19.0f}"
-              f"  {b['downwind_vmg']:7.3f}")
+        print(f"{k:>8}   {b['upwind_angle_deg']:17.0f}  {b['upwind_vmg']:7.3f}  ({b['upwind_mode']:13s})"
+              f"   {b['downwind_angle_deg']:19.0f}  {b['downwind_vmg']:7.3f}")
     if args.both_tacks:
         print("port/starboard max relative speed difference per wind speed:",
               ", ".join(f"{v:.2e}" for v in summary["max_relative_port_starboard_difference"]))

@@ -19,6 +19,7 @@ from .settings import (
     CYCLE_COLUMN,
     GUST_START,
     LEEWAY_MIN_SPEED,
+    MODE_HEADING,
     MODE_TARGET,
     N_TABLE_TWA,
     PINCH_WIND_SPAN_MIN,
@@ -28,13 +29,12 @@ from .settings import (
     RUN_SAIL_COLUMN,
     SAIL_COLUMN,
     SETTING_INDEX,
-    SHOOT_END_SPEED,
     TABLE_TWA_STEP_DEG,
+    WEAR_CENTRE_SPEED,
     WEAR_DONE,
     ZONE_BEAT,
     ZONE_DIRECT,
     ZONE_RUN,
-    ZONE_SHOOT,
 )
 
 LIMIT_RUDDER_MAX, LIMIT_SAIL_MAX = 0, 1
@@ -46,7 +46,7 @@ def build_kernel_autopilot() -> dict:
 
     Returns a dict: ``Memory`` and ``Orders`` (struct types), ``step`` (one control step of one boat) and
     the steps it is made of (``apparent_wind``, ``estimate_wind``, ``target_zone``, ``turn_due``,
-    ``shooting_on``, ``direct_heading``, ``pinch_and_foot``, ``sail_command``, ``rudder_command``).
+    ``direct_heading``, ``pinch_and_foot``, ``sail_command``, ``rudder_command``).
     """
     import taichi as ti
 
@@ -61,7 +61,8 @@ def build_kernel_autopilot() -> dict:
     Memory = ti.types.struct(side=ti.i32, tacks=ti.i32, gybes=ti.i32, zone=ti.i32, wearing=ti.i32,
                              last_tack_time=float, wind_est=vec2, wind_mean=vec2, foot_start_time=float,
                              wind_gust=float)
-    Orders = ti.types.struct(mode=ti.i32, target=vec2, arrival_radius=float, heading_setpoint=float, design=ti.i32)
+    Orders = ti.types.struct(mode=ti.i32, target=vec2, arrival_radius=float, heading_setpoint=float,
+                             heading_gain=float, design=ti.i32)
 
     @ti.func
     def rot(v, phi):
@@ -110,6 +111,12 @@ def build_kernel_autopilot() -> dict:
         aw = rot(wind - vec2(s[2], s[3]), -s[4])
         aw[1] -= masthead_height * s[7]
         return aw
+
+    @ti.func
+    def motion_corrected(aw, s, masthead_height):
+        """Step 1: the masthead reading without the mast's own motion as the boat heels (the vane's height and
+        the heel rate are known): the apparent wind at the hull, hull frame, m/s."""
+        return vec2(aw[0], aw[1] + masthead_height * s[7])
 
     @ti.func
     def estimate_wind(mem, aw, s, dt, settings: ti.template()):
@@ -166,19 +173,6 @@ def build_kernel_autopilot() -> dict:
         return due
 
     @ti.func
-    def shooting_on(zone, was_shooting, dist, side, r, speed, arrival_radius, settings: ti.template()):
-        """Step 3, shooting: 1 while a close target on this side, just to windward, is shot (luffing up and
-        letting the momentum carry the boat there), else 0."""
-        shooting = 0
-        if zone == ZONE_BEAT and dist < settings[S["final_approach"]] and side * r > 0.0:
-            if was_shooting:
-                shooting = 1 if speed > SHOOT_END_SPEED else 0
-            elif (dist <= settings[S["shoot_coast"]] * speed * speed
-                  and dist * ti.cos(r) - arrival_radius <= settings[S["shoot_reach"]] * speed * speed):
-                shooting = 1
-        return shooting
-
-    @ti.func
     def direct_heading(bearing, s, speed, dist, r, lay, beat, wind_from, settings: ti.template()):
         """Step 3, straight at the target: the course over ground on the bearing (leeway made good), height
         banked on a tight reach, never above the beat angle. Returns (heading rad, 1 if pinned at the beat angle)."""
@@ -198,12 +192,11 @@ def build_kernel_autopilot() -> dict:
         return heading, pinned
 
     @ti.func
-    def pinch_and_foot(heading, zone, shooting, wearing, dist, mem, tws, wind_from, t, d, polar: ti.template(),
+    def pinch_and_foot(heading, zone, wearing, dist, mem, tws, wind_from, t, d, polar: ti.template(),
                        settings: ti.template()):
-        """Step 3, pinch and foot on a beat in steady wind. Returns (heading rad, the foot's start time s,
-        whether the cycle runs)."""
+        """Step 3, pinch and foot on a beat in steady wind. Returns (heading rad, the foot's start time s)."""
         foot_start = mem.foot_start_time
-        cycling = (zone == ZONE_BEAT and shooting == 0 and wearing == 0
+        cycling = (zone == ZONE_BEAT and wearing == 0
                    and dist >= settings[S["final_approach"]]
                    and mem.wind_gust
                    < settings[S["pinch_max_gust"]] * ti.min(1.0, settings[S["pinch_wind_light"]] / tws)
@@ -224,10 +217,10 @@ def build_kernel_autopilot() -> dict:
                 heading = wind_from + mem.side * settings[S["foot_angle"]]
         else:
             foot_start = t
-        return heading, foot_start, cycling
+        return heading, foot_start
 
     @ti.func
-    def sail_command(s, zone, pinned, cycling, wearing, tws, wind_from, d, polar: ti.template(),
+    def sail_command(s, aw, zone, pinned, wearing, tws, wind_from, d, polar: ti.template(),
                      settings: ti.template(), limits: ti.template()):
         """Step 5: the sail from the polar at the estimated wind, to leeward, eased for heel; rad."""
         twa_h = wrap(s[4] - wind_from)
@@ -236,33 +229,55 @@ def build_kernel_autopilot() -> dict:
             mag = polar_angle(d, polar, BEAT_SAIL_COLUMN, tws)
         elif zone == ZONE_RUN:
             mag = polar_angle(d, polar, RUN_SAIL_COLUMN, tws)
-        if wearing != 0 and ti.abs(twa_h) > PI / 2.0 and tws >= settings[S["wear_centre_wind"]]:
+        if (wearing != 0 and ti.abs(twa_h) > PI / 2.0 and tws >= settings[S["wear_centre_wind"]]
+                and vec2(s[2], s[3]).norm() > WEAR_CENTRE_SPEED):
             mag = 0.0  # strong wind: the sail crosses dead downwind on the centre line
-        heel_limit = settings[S["pinch_heel_limit"]] if cycling else settings[S["heel_limit"]]
-        mag += settings[S["heel_ease"]] * ti.max(ti.abs(s[6]) - heel_limit, 0.0)
         mag = ti.min(mag, limits[LIMIT_SAIL_MAX])
-        return -mag if twa_h >= 0.0 else mag
+        trim = -mag if twa_h >= 0.0 else mag
+        return depowered(trim, aw, s, settings, limits)
 
     @ti.func
-    def rudder_command(s, heading, wearing, mode, settings: ti.template(), limits: ti.template()):
-        """Step 4: leeway feed-forward plus PD on the heading error, the long way round while wearing.
-        Returns (rudder command rad, the wearing direction, 0 once the wear is done)."""
+    def depowered(trim, aw, s, settings: ti.template(), limits: ti.template()):
+        """Step 5, depowering: the trim moved toward the angle along the apparent wind at the hull ``aw`` (hull
+        frame; there the sail has neither lift nor drag), by the share the predicted heel to leeward lies
+        beyond ``heel_limit`` over ``depower_span``; rad."""
+        lee = 1.0 if aw[1] >= 0.0 else -1.0  # the apparent wind pushes the sail, and heels the boat, this way
+        heel = lee * (s[6] + settings[S["heel_lookahead"]] * s[7])
+        share = ti.min(ti.max((heel - settings[S["heel_limit"]]) / settings[S["depower_span"]], 0.0), 1.0)
+        # of the two alignments (pi apart), the one nearer the trim, within the sail's travel
+        e = ti.atan2(aw[1], aw[0]) - trim + PI / 2.0
+        along = trim + e - PI * ti.floor(e / PI) - PI / 2.0
+        along = ti.min(ti.max(along, -limits[LIMIT_SAIL_MAX]), limits[LIMIT_SAIL_MAX])
+        return trim + share * (along - trim)
+
+    @ti.func
+    def rudder_command(s, heading, wearing, orders, settings: ti.template(), limits: ti.template()):
+        """Step 4: leeway feed-forward plus PD on the heading error, the long way round while wearing; a heading
+        hold with its own ``heading_gain`` steers by that gain on the heading error alone (the polar's windward
+        mode). Returns (rudder command rad, the wearing direction, 0 once the wear is done)."""
         vel = vec2(s[2], s[3])
         leeway = 0.0
         if vel.norm() > LEEWAY_MIN_SPEED:
             leeway = wrap(ti.atan2(vel[1], vel[0]) - s[4])
         err = wrap(heading - s[4])
         if wearing != 0:
-            if ti.abs(err) < WEAR_DONE or mode != MODE_TARGET:
+            if ti.abs(err) < WEAR_DONE or orders.mode != MODE_TARGET:
                 wearing = 0
             else:
                 e = wearing * (heading - s[4])  # the long way round, in the chosen direction
                 err = wearing * (e - 2.0 * PI * ti.floor(e / (2.0 * PI)))
         rudder = leeway - settings[S["k_p"]] * err + settings[S["k_d"]] * s[5]
+        if orders.mode == MODE_HEADING and orders.heading_gain > 0.0:
+            rudder = -orders.heading_gain * err
+        if wearing != 0:
+            # a fast turn heels the boat (the keel's side force): it eases off while the heel runs toward a capsize
+            heel = ti.abs(s[6] + settings[S["heel_lookahead"]] * s[7]) - settings[S["heel_limit"]]
+            span = settings[S["depower_span"]]
+            rudder *= 1.0 - ti.min(ti.max((heel - span) / span, 0.0), 1.0)
         return ti.min(ti.max(rudder, -limits[LIMIT_RUDDER_MAX]), limits[LIMIT_RUDDER_MAX]), wearing
 
     @ti.func
-    def steer_to_target(mem, orders, s, t, tws, wind_from, polar: ti.template(), settings: ti.template(),
+    def steer_to_target(mem, orders, s, aw, t, tws, wind_from, polar: ti.template(), settings: ti.template(),
                         limits: ti.template()):
         """Steps 2, 3 and 5 for a boat in MODE_TARGET. Returns (memory, heading rad, sail command rad)."""
         d = orders.design
@@ -274,18 +289,14 @@ def build_kernel_autopilot() -> dict:
         beat = polar_angle(d, polar, BEAT_COLUMN, tws)
         run = polar_angle(d, polar, RUN_COLUMN, tws)
         lay = ti.max(polar_angle(d, polar, COURSE_COLUMN, tws), beat)
-        was_shooting = mem.zone == ZONE_SHOOT
-        zone = ZONE_BEAT if was_shooting else mem.zone  # a shoot is part of a beat for the zone rules
-        new_zone = target_zone(zone, ti.abs(r), lay, run, dist, settings)
-        entering = new_zone != zone and new_zone != ZONE_DIRECT
+        new_zone = target_zone(mem.zone, ti.abs(r), lay, run, dist, settings)
+        entering = new_zone != mem.zone and new_zone != ZONE_DIRECT
         if entering:
             mem.side = 1 if wrap(s[4] - wind_from) >= 0.0 else -1
         angle = beat if new_zone == ZONE_BEAT else run
         due = turn_due(new_zone, mem.side, r, dist, lay, angle, wind_from, mem.wind_mean, tws, settings)
-        shooting = shooting_on(new_zone, was_shooting, dist, mem.side, r, vel.norm(), orders.arrival_radius,
-                               settings)
         if (new_zone != ZONE_DIRECT and not entering and t - mem.last_tack_time >= settings[S["min_tack_interval"]]
-                and due and shooting == 0):
+                and due):
             mem.side = -mem.side
             mem.last_tack_time = t
             if new_zone == ZONE_BEAT:
@@ -300,41 +311,39 @@ def build_kernel_autopilot() -> dict:
         if new_zone == ZONE_DIRECT:
             mem.side = 1 if r >= 0.0 else -1
             heading, pinned = direct_heading(bearing, s, vel.norm(), dist, r, lay, beat, wind_from, settings)
-        elif shooting == 1:
-            heading = wind_from + mem.side * settings[S["pinch_angle"]]
         else:
             heading = wind_from + mem.side * angle
-        heading, foot_start, cycling = pinch_and_foot(heading, new_zone, shooting, mem.wearing, dist, mem, tws,
-                                                      wind_from, t, d, polar, settings)
+        heading, foot_start = pinch_and_foot(heading, new_zone, mem.wearing, dist, mem, tws, wind_from, t, d, polar,
+                                             settings)
         mem.foot_start_time = foot_start
-        mem.zone = ZONE_SHOOT if shooting == 1 else new_zone
+        mem.zone = new_zone
         if mem.wearing == 0 and settings[S["wear_instead_of_tack"]] > 0.5:
             # a big turn whose short way crosses head to wind goes round through downwind
             short = wrap(heading - s[4])
             twa_now = wrap(s[4] - wind_from)
             if twa_now * (twa_now + short) < 0.0 and ti.abs(short) > PI / 2.0:
                 mem.wearing = -1 if short >= 0.0 else 1
-        sail = sail_command(s, new_zone, pinned, cycling, mem.wearing, tws, wind_from, d, polar, settings, limits)
-        return mem, heading, sail
+        sail_cmd = sail_command(s, aw, new_zone, pinned, mem.wearing, tws, wind_from, d, polar, settings, limits)
+        return mem, heading, sail_cmd
 
     @ti.func
     def step(mem, orders, s, wind, t, dt, rudder_cmd, sail_cmd, masthead_height, polar: ti.template(),
              settings: ti.template(), limits: ti.template()):
-        """One control step of one boat not in MODE_MANUAL, from its instruments (the state and the
-        masthead apparent wind). Returns (memory, rudder command rad, sail command rad); MODE_HEADING leaves
+        """One control step of one boat not in MODE_MANUAL, from its instruments (the state and the masthead
+        apparent wind). Returns (memory, rudder command rad, sail command rad); MODE_HEADING leaves
         the sail command as it is."""
-        aw = apparent_wind(wind, s, masthead_height)
+        aw = motion_corrected(apparent_wind(wind, s, masthead_height), s, masthead_height)
         mem = estimate_wind(mem, aw, s, dt, settings)
         heading = orders.heading_setpoint
         if orders.mode == MODE_TARGET:
             wind_from = ti.atan2(-mem.wind_est[1], -mem.wind_est[0])
             tws = mem.wind_est.norm()
-            mem, heading, sail_cmd = steer_to_target(mem, orders, s, t, tws, wind_from, polar, settings, limits)
-        rudder_cmd, wearing = rudder_command(s, heading, mem.wearing, orders.mode, settings, limits)
+            mem, heading, sail_cmd = steer_to_target(mem, orders, s, aw, t, tws, wind_from, polar, settings, limits)
+        rudder_cmd, wearing = rudder_command(s, heading, mem.wearing, orders, settings, limits)
         mem.wearing = wearing
         return mem, rudder_cmd, sail_cmd
 
     return {"Memory": Memory, "Orders": Orders, "step": step, "apparent_wind": apparent_wind,
             "estimate_wind": estimate_wind, "target_zone": target_zone, "turn_due": turn_due,
-            "shooting_on": shooting_on, "direct_heading": direct_heading, "pinch_and_foot": pinch_and_foot,
+            "direct_heading": direct_heading, "pinch_and_foot": pinch_and_foot,
             "sail_command": sail_command, "rudder_command": rudder_command, "steer_to_target": steer_to_target}

@@ -5,34 +5,28 @@ Taichi engine's kernel runs for every boat at every step) and ``numpy_autopilot`
 (vectorized over boats, the oracle). Both follow this description, step by step:
 
 Instruments (nothing else is read): position, velocity over ground, heading alpha, yaw
-rate, heel beta, and the apparent wind at the masthead (hull frame), i.e.
+rate, heel beta, heel rate, and the apparent wind at the masthead (hull frame), i.e.
 ``aw = (v_W - v) R(-alpha) - [0, h_mast beta_dot]``, h_mast = H + H_B + H_S.
 
 Every step, for a boat in MODE_TARGET:
-1. True wind from the wind triangle, ``tw = aw R(alpha) + v`` (world frame), low-pass
-   filtered with time constant ``wind_time_constant``; it blows *from* ``theta``. A second,
-   slow filter (``mean_wind_time_constant``) gives the mean wind, from ``theta_m``.
-1b. The gust level: |estimate - mean| / |mean|, low-passed with the same slow time constant,
-   GUST_START before the first measurement.
+1. The masthead reading without the mast's own motion, ``aw + [0, h_mast beta_dot]``: the apparent
+   wind at the hull (the vane's height is known, the heel rate measured). True wind from the wind
+   triangle, ``tw = aw R(alpha) + v`` (world frame), low-pass filtered with time constant
+   ``wind_time_constant``; it blows *from* ``theta``. A second, slow filter
+   (``mean_wind_time_constant``) gives the mean wind, from ``theta_m``.
 2. Bearing b and distance d to the target; d <= arrival radius ends the run (ARRIVED).
-3. Signed true wind angle of the target, ``r = wrap(b - theta)``. With the polar's best
-   upwind-VMG angle A, the course C made good there (A plus the leeway; about 90 deg for the
-   reference boat, which slides sideways a lot) and the best downwind-VMG angle D at the
-   estimated wind speed:
+3. Signed true wind angle of the target, ``r = wrap(b - theta)``. With the polar's steady beat
+   angle A (the heading of the best steady upwind VMG), the course C made good there (A plus the
+   leeway; about 90 deg for the reference boat, which slides sideways a lot) and the best
+   downwind-VMG angle D at the estimated wind speed:
    - |r| < C (the target cannot be fetched): beat, heading theta + s A on tack s;
      tack (s -> -s) once the target lies on the other tack's layline, ``-s r >= C - hysteresis``
      (drawn with the course, not the heading: a tack on a heading layline falls short by the
      leeway and has to be repeated), or once the target lies ``beat_corridor`` across the
      wind on the other side, ``d sin(-s r) >= beat_corridor``, or once the wind has headed
      this tack, ``s wrap(theta - theta_m) >= header_tack max(1, header_full_wind / tws)`` with
-     ``tws <= header_max_wind``
-     (the other tack is then lifted: in shifting wind that is what gains to windward); never
-     sooner than ``min_tack_interval`` after the last one. Shooting (ZONE_SHOOT, part of the beat): within
-     ``final_approach`` of the target, with the target on the tack's side (s r > 0),
-     ``d <= shoot_coast v^2`` and ``d cos r - radius <= shoot_reach v^2`` (v the boat speed),
-     the bow luffs up to theta + s ``pinch_angle`` and the momentum carries the boat to
-     windward; it goes on, without tacking, until the target crosses the wind, the boat
-     leaves ``final_approach`` or slows to ``SHOOT_END_SPEED``;
+     ``tws <= header_max_wind`` (the other tack is then lifted: in shifting wind that is what
+     gains to windward); never sooner than ``min_tack_interval`` after the last one;
    - |r| > D (dead downwind sailing is slower than gybing downwind): heading theta + s D,
      gybing on the mirrored layline, ``(-s r) mod 2 pi <= D + hysteresis``; not within
      ``final_approach`` of the target, where it steers straight at it (below);
@@ -42,7 +36,7 @@ Every step, for a boat in MODE_TARGET:
      higher by the shortfall, ``lay + reach_margin - |r|`` (height banked against a header);
      never closer to the wind than A (there the sail is trimmed as on a beat); s follows the
      side the wind is on.
-   Pinch and foot: on a beat (not shooting, not wearing, beyond ``final_approach``), while the
+   Pinch and foot: on a beat (not wearing, beyond ``final_approach``), while the
    gust level (step 1b) is below ``pinch_max_gust min(1, pinch_wind_light / tws)`` and the
    design's calibration keeps the cycle at this wind speed (``PolarAngles.pinch_cycle``), the
    heading is theta + s ``foot_angle`` for ``foot_time``, then theta + s (pinch angle) for the
@@ -55,18 +49,26 @@ Every step, for a boat in MODE_TARGET:
 4. Rudder: the leeway angle as feed-forward (a rudder aligned with the flow past the stern
    makes no yaw moment; without it a heading is held only with a large standing error) plus
    PD on the heading error: ``gamma = wrap(course - alpha) - k_p wrap(h - alpha) + k_d alpha_dot``
-   (positive gamma turns the boat clockwise; the feed-forward only above 0.3 m/s), clamped.
+   (positive gamma turns the boat clockwise; the feed-forward only above LEEWAY_MIN_SPEED).
+   While wearing, the error is taken the long way round, and the rudder eases off as the
+   predicted |heel| ``|beta + heel_lookahead beta_dot|`` runs from ``heel_limit + depower_span``
+   to ``heel_limit + 2 depower_span`` (a fast turn heels the boat through the keel's side
+   force); clamped.
 5. Sail: while beating or running, the sail that gave the polar's best upwind or downwind
    VMG; otherwise the polar's sail table, |delta|(wind speed, |true wind angle of the heading|);
-   both read with the estimated true wind (the wind triangle of step 1, i.e. from the apparent
-   wind); while wearing with the wind abaft the beam in at least ``wear_centre_wind``, 0 (the
-   centre line: no crash gybe); set to leeward (delta = -sign(twa) |delta|), and eased by
-   ``heel_ease`` per radian of heel
-   beyond ``heel_limit`` (``pinch_heel_limit`` while pinching and footing; the table itself only
-   holds sail angles whose steady heel is within ``heel_limit``).
+   both read with the estimated true wind; while wearing with the wind abaft the beam in at
+   least ``wear_centre_wind``, faster than WEAR_CENTRE_SPEED, 0 (the centre line: no crash
+   gybe); set to leeward (delta = -sign(twa) |delta|): the trim. Depowering: with the heel to
+   leeward predicted ``heel_lookahead`` ahead, ``h = lee (beta + heel_lookahead beta_dot)`` (lee
+   the side the apparent wind at the hull blows toward), the command is
+   ``trim + w (along - trim)``, ``w = clip((h - heel_limit) / depower_span, 0, 1)``, where
+   ``along`` is the angle along the apparent wind at the hull nearer the trim (of the two, pi
+   apart), within the sail's travel: there this model's sail has neither lift nor drag, so the
+   force can always be taken off within the slew rate.
 
-MODE_HEADING holds ``heading_setpoint`` with the same rudder law and leaves the sail at its
-command (the polar's runs). MODE_MANUAL follows ``command()``.
+MODE_HEADING holds ``heading_setpoint`` with the same rudder law, or with ``-heading_gain
+wrap(h - alpha)`` alone where ``heading_gain`` > 0 (the polar's windward mode), and leaves the
+sail at its command (the polar's runs). MODE_MANUAL follows ``command()``.
 """
 
 from __future__ import annotations
@@ -86,6 +88,7 @@ from .settings import (
     LEEWAY_MIN_SPEED,
     MEMORY_FLOATS,
     MEMORY_INTS,
+    MODE_HEADING,
     MODE_MANUAL,
     MODE_TARGET,
     N_TABLE_TWA,
@@ -95,13 +98,12 @@ from .settings import (
     RUN_SAIL_COLUMN,
     SAIL_COLUMN,
     SETTING_INDEX,
-    SHOOT_END_SPEED,
     TABLE_TWA_STEP_DEG,
+    WEAR_CENTRE_SPEED,
     WEAR_DONE,
     ZONE_BEAT,
     ZONE_DIRECT,
     ZONE_RUN,
-    ZONE_SHOOT,
     wrap,
 )
 
@@ -113,8 +115,8 @@ yaw rate rad/s, heel rad, heel rate rad/s, and the apparent wind at the masthead
 
 def read_instruments(state: np.ndarray, wind_x: np.ndarray, wind_y: np.ndarray,
                      masthead_height: np.ndarray) -> dict[str, np.ndarray]:
-    """The instruments of N boats: ``state`` (N, 8) in ``STATE_NAMES`` order, the true wind at each boat
-    (N,) m/s world frame, and the masthead heights h_mast (N,) m. The masthead vane moves with the heel:
+    """The instruments of N boats: ``state`` (N, 8) in ``STATE_NAMES`` order, the true wind at each boat (N,)
+    m/s world frame, and the masthead heights h_mast (N,) m. The masthead vane moves with the heel:
     ``aw = (v_W - v) R(-alpha) - [0, h_mast beta_dot]``."""
     x, y, vx, vy, alpha, alpha_dot, beta, beta_dot = state.T
     aw_x, aw_y = rotate(wind_x - vx, wind_y - vy, -alpha)
@@ -125,7 +127,8 @@ def read_instruments(state: np.ndarray, wind_x: np.ndarray, wind_y: np.ndarray,
 
 def numpy_autopilot(t, dt: float, running: np.ndarray, instruments: dict, orders: dict, memory: dict,
                     rudder_cmd: np.ndarray, sail_cmd: np.ndarray, settings: np.ndarray, polar_rows: np.ndarray,
-                    rudder_max: float, sail_max: float) -> tuple[np.ndarray, np.ndarray, dict]:
+                    masthead_height: np.ndarray, rudder_max: float,
+                    sail_max: float) -> tuple[np.ndarray, np.ndarray, dict]:
     """One control step of the autopilot for N boats (see the module docstring for the algorithm).
 
     Parameters
@@ -138,6 +141,7 @@ def numpy_autopilot(t, dt: float, running: np.ndarray, instruments: dict, orders
     rudder_cmd, sail_cmd : (N,) the commands in force, rad (kept for boats the autopilot does not steer)
     settings : (n_settings,) ``AutopilotSettings.as_array()``
     polar_rows : (N, TABLE_WIDTH) each boat's design's row of the polar table (``PolarAngles.as_row``)
+    masthead_height : (N,) m, the wind vane's height above the heel axis (to take the mast's motion out of it)
     rudder_max, sail_max : the actuators' limits, rad
 
     Returns
@@ -152,11 +156,14 @@ def numpy_autopilot(t, dt: float, running: np.ndarray, instruments: dict, orders
         return rudder_cmd, sail_cmd, q
     target = mode == MODE_TARGET
     s = settings
+    # step 1: the masthead reading without the mast's own motion as the boat heels: the apparent wind at the hull
+    instruments = dict(instruments, apparent_wind_y=instruments["apparent_wind_y"]
+                       + masthead_height * instruments["heel_rate"])
     tws, wind_from = _estimate_wind(q, instruments, active, dt, s)
-    heading, zone, cycling, pinned, at_speed = _choose_heading(q, instruments, orders, t, target, active, tws,
+    heading, zone, pinned, at_speed = _choose_heading(q, instruments, orders, t, target, active, tws,
                                                                wind_from, s, polar_rows)
-    sail = _sail_command(q, instruments, tws, wind_from, zone, pinned, cycling, at_speed, s, polar_rows, sail_max)
-    rudder = _rudder_command(q, instruments, heading, target, s, rudder_max)
+    sail = _sail_command(q, instruments, tws, wind_from, zone, pinned, at_speed, s, polar_rows, sail_max)
+    rudder = _rudder_command(q, instruments, heading, target, orders, s, rudder_max)
     rudder_cmd = np.where(active, rudder, rudder_cmd)
     sail_cmd = np.where(active & target, sail, sail_cmd)
     # boats the autopilot does not steer this step keep their memory as it was
@@ -190,9 +197,9 @@ def _estimate_wind(q, ins, active, dt, s):
 
 
 def _choose_heading(q, ins, orders, t, target, active, tws, wind_from, s, table):
-    """Steps 2 and 3: zone, tack and gybe decisions, shooting, pinch and foot, the heading wanted.
-    Updates ``q``; returns the heading rad, the zone, whether the cycle runs and whether a reach is pinned
-    at the beat angle, (N,) each, and the per-speed reader of the polar table at the estimated wind speed."""
+    """Steps 2 and 3: zone, tack and gybe decisions, pinch and foot, the heading wanted.
+    Updates ``q``; returns the heading rad, the zone and whether a reach is pinned at the beat angle, (N,)
+    each, and the per-speed reader of the polar table at the estimated wind speed."""
     x, y, vx, vy, alpha = ins["x"], ins["y"], ins["vx"], ins["vy"], ins["heading"]
     to_x, to_y = orders["target_x"] - x, orders["target_y"] - y
     bearing = np.arctan2(to_y, to_x)
@@ -214,8 +221,6 @@ def _choose_heading(q, ins, orders, t, target, active, tws, wind_from, s, table)
     lay = np.maximum(at_speed(COURSE_COLUMN), beat)
     hyst = s[SETTING_INDEX["tack_hysteresis"]]
     zone = q["zone"]
-    was_shooting = zone == ZONE_SHOOT
-    zone = np.where(was_shooting, ZONE_BEAT, zone)  # a shoot is part of a beat for the zone rules
     abs_r = np.abs(r)
     new_zone = np.where(zone == ZONE_BEAT, np.where(abs_r < lay + hyst, ZONE_BEAT, ZONE_DIRECT),
                np.where(zone == ZONE_RUN, np.where(abs_r > run - hyst, ZONE_RUN, ZONE_DIRECT),
@@ -240,13 +245,7 @@ def _choose_heading(q, ins, orders, t, target, active, tws, wind_from, s, table)
                              & (tws <= s[SETTING_INDEX["header_max_wind"]])),
                           np.mod(other, 2.0 * math.pi) <= angle + hyst)
     speed = np.hypot(vx, vy)
-    # a target just to windward, close, on this side: luff up and let the momentum carry the boat
-    # there; once started, the shoot goes on while the target stays on this side and the boat moves
-    may_shoot = target & (new_zone == ZONE_BEAT) & near & (side * r > 0.0)
-    starts = ((distance <= s[SETTING_INDEX["shoot_coast"]] * speed * speed)
-              & (distance * np.cos(r) - orders["arrival_radius"] <= s[SETTING_INDEX["shoot_reach"]] * speed * speed))
-    shooting = may_shoot & np.where(was_shooting, speed > SHOOT_END_SPEED, starts)
-    turn = target & (new_zone != ZONE_DIRECT) & may_turn & on_layline & ~entering & ~shooting
+    turn = target & (new_zone != ZONE_DIRECT) & may_turn & on_layline & ~entering
     side = np.where(turn, -side, side)
     tack = turn & (new_zone == ZONE_BEAT)
     if s[SETTING_INDEX["wear_instead_of_tack"]] > 0.5:
@@ -257,7 +256,7 @@ def _choose_heading(q, ins, orders, t, target, active, tws, wind_from, s, table)
     q["gybes"] = q["gybes"] + (turn & (new_zone == ZONE_RUN))
     q["last_tack_time"] = np.where(turn, t, q["last_tack_time"])
     q["tack_side"] = np.where(target, np.where(new_zone == ZONE_DIRECT, np.where(r >= 0.0, 1, -1), side), side)
-    q["zone"] = np.where(target, np.where(shooting, ZONE_SHOOT, new_zone), q["zone"])
+    q["zone"] = np.where(target, new_zone, q["zone"])
     course = np.where(speed > LEEWAY_MIN_SPEED, np.arctan2(vy, vx), alpha)
     # steering straight at the target aims the course over ground, not the bow, at it (leeway)
     direct = bearing + np.clip(wrap(alpha - course), -s[SETTING_INDEX["max_leeway_correction"]],
@@ -269,10 +268,10 @@ def _choose_heading(q, ins, orders, t, target, active, tws, wind_from, s, table)
     direct_twa = wrap(direct - wind_from)
     pinned = (new_zone == ZONE_DIRECT) & (np.abs(direct_twa) < beat)
     direct = np.where(pinned, wind_from + np.where(direct_twa >= 0.0, 1.0, -1.0) * beat, direct)
-    beat_heading = wind_from + side * np.where(shooting, s[SETTING_INDEX["pinch_angle"]], angle)
+    beat_heading = wind_from + side * angle
     heading = np.where(new_zone == ZONE_DIRECT, direct, beat_heading)
     # pinch and foot on a beat in steady wind: bear away to build speed, luff up to turn it to windward
-    cycling = (target & (new_zone == ZONE_BEAT) & ~shooting & (q["wearing"] == 0) & ~near
+    cycling = (target & (new_zone == ZONE_BEAT) & (q["wearing"] == 0) & ~near
                & (q["wind_gust"] < s[SETTING_INDEX["pinch_max_gust"]]
                   * np.minimum(1.0, s[SETTING_INDEX["pinch_wind_light"]] / np.maximum(tws, 1e-9)))
                & (at_speed(CYCLE_COLUMN) >= 0.5))
@@ -300,11 +299,12 @@ def _choose_heading(q, ins, orders, t, target, active, tws, wind_from, s, table)
         crosses = (twa_now * (twa_now + short) < 0.0) & (np.abs(short) > math.pi / 2)
         q["wearing"] = np.where(target & active & (q["wearing"] == 0) & crosses, np.where(short >= 0.0, -1, 1),
                                 q["wearing"])
-    return heading, new_zone, cycling, pinned, at_speed
+    return heading, new_zone, pinned, at_speed
 
 
-def _rudder_command(q, ins, heading, target, s, rudder_max):
-    """Step 4: leeway feed-forward plus PD on the heading error, the long way round while wearing.
+def _rudder_command(q, ins, heading, target, orders, s, rudder_max):
+    """Step 4: leeway feed-forward plus PD on the heading error, the long way round while wearing; a heading hold
+    with its own ``heading_gain`` steers by that gain on the heading error alone (the polar's windward mode).
     Ends a wear that is done (updates ``q``); returns the rudder command, rad."""
     alpha, vx, vy = ins["heading"], ins["vx"], ins["vy"]
     speed = np.hypot(vx, vy)
@@ -318,10 +318,16 @@ def _rudder_command(q, ins, heading, target, s, rudder_max):
     q["wearing"] = np.where(done | ~target, 0, wearing)
     err = np.where(q["wearing"] != 0, long_way, err)
     rudder = leeway - s[SETTING_INDEX["k_p"]] * err + s[SETTING_INDEX["k_d"]] * ins["yaw_rate"]
+    gain = orders["heading_gain"]
+    rudder = np.where((orders["mode"] == MODE_HEADING) & (gain > 0.0), -gain * err, rudder)
+    # a fast turn heels the boat (the keel's side force): it eases off while the heel runs toward a capsize
+    heel = np.abs(ins["heel"] + s[SETTING_INDEX["heel_lookahead"]] * ins["heel_rate"]) - s[SETTING_INDEX["heel_limit"]]
+    span = s[SETTING_INDEX["depower_span"]]
+    rudder = np.where(q["wearing"] != 0, rudder * (1.0 - np.clip((heel - span) / span, 0.0, 1.0)), rudder)
     return np.clip(rudder, -rudder_max, rudder_max)
 
 
-def _sail_command(q, ins, tws, wind_from, zone, pinned, cycling, at_speed, s, table, sail_max):
+def _sail_command(q, ins, tws, wind_from, zone, pinned, at_speed, s, table, sail_max):
     """Step 5: the sail from the polar at the estimated wind, to leeward, eased for heel; rad."""
     twa_heading = wrap(ins["heading"] - wind_from)
     idx, frac = at_speed.idx, at_speed.frac
@@ -342,9 +348,23 @@ def _sail_command(q, ins, tws, wind_from, zone, pinned, cycling, at_speed, s, ta
                          np.where(zone == ZONE_RUN, at_speed(RUN_SAIL_COLUMN), magnitude))
     # strong wind: wearing downwind of the beam, the sail goes to the centre line (no crash gybe)
     centre = ((q["wearing"] != 0) & (np.abs(twa_heading) > math.pi / 2)
+              & (np.hypot(ins["vx"], ins["vy"]) > WEAR_CENTRE_SPEED)
               & (tws >= s[SETTING_INDEX["wear_centre_wind"]]))
     magnitude = np.where(centre, 0.0, magnitude)
-    heel_limit = np.where(cycling, s[SETTING_INDEX["pinch_heel_limit"]], s[SETTING_INDEX["heel_limit"]])
-    magnitude = magnitude + s[SETTING_INDEX["heel_ease"]] * np.maximum(np.abs(ins["heel"]) - heel_limit, 0.0)
     magnitude = np.minimum(magnitude, sail_max)
-    return np.where(twa_heading >= 0.0, -magnitude, magnitude)
+    trim = np.where(twa_heading >= 0.0, -magnitude, magnitude)
+    return _depowered(trim, ins, s, sail_max)
+
+
+def _depowered(trim, ins, s, sail_max):
+    """Step 5, depowering: the trim moved toward the angle along the apparent wind at the hull (there the sail
+    has neither lift nor drag), by the share the predicted heel to leeward lies beyond ``heel_limit`` over
+    ``depower_span``; rad."""
+    aw_x, aw_y = ins["apparent_wind_x"], ins["apparent_wind_y"]
+    lee = np.where(aw_y >= 0.0, 1.0, -1.0)  # the apparent wind pushes the sail, and heels the boat, this way
+    heel = lee * (ins["heel"] + s[SETTING_INDEX["heel_lookahead"]] * ins["heel_rate"])
+    share = np.clip((heel - s[SETTING_INDEX["heel_limit"]]) / s[SETTING_INDEX["depower_span"]], 0.0, 1.0)
+    # of the two alignments (pi apart), the one nearer the trim, within the sail's travel
+    e = np.arctan2(aw_y, aw_x) - trim + math.pi / 2.0
+    along = np.clip(trim + e - math.pi * np.floor(e / math.pi) - math.pi / 2.0, -sail_max, sail_max)
+    return trim + share * (along - trim)

@@ -16,11 +16,12 @@ from taichi_sail.model.params import check_real
 MODE_MANUAL, MODE_HEADING, MODE_TARGET = 0, 1, 2
 """What steers a boat: ``command()`` (manual), the heading hold (the polar's runs), or the autopilot to a target."""
 
-ZONE_DIRECT, ZONE_BEAT, ZONE_RUN, ZONE_SHOOT = 0, 1, 2, 3
-"""Where the target lies from the wind: straight at it, beating, running on a gybe angle, shooting (part of a beat)."""
+ZONE_DIRECT, ZONE_BEAT, ZONE_RUN = 0, 1, 2
+"""How the boat sails to the target, from where it lies from the wind: straight at it, beating, running on a gybe
+angle."""
 
 POLAR_WIND_SPEEDS = (4.0, 6.0, 8.0, 10.0, 12.0)
-"""True wind speeds, m/s, at which the autopilot's angles are tabulated (the seed's range). Evenly spaced: the
+"""True wind speeds, m/s, at which the autopilot's angles are tabulated (the spec's range). Evenly spaced: the
 kernel form finds a speed's row by division, not by search."""
 
 POLAR_WIND_STEP = POLAR_WIND_SPEEDS[1] - POLAR_WIND_SPEEDS[0]
@@ -62,8 +63,14 @@ class AutopilotSettings:
     tack_hysteresis: float = _setting(3.0 * _DEG, 0.0, 0.5, "rad", CORE,
                                       "how far past a layline before tacking or gybing")
     min_tack_interval: float = _setting(15.0, 0.0, 600.0, "s", CORE, "least time between two tacks or gybes")
-    heel_limit: float = _setting(40.0 * _DEG, 0.0, math.pi / 2, "rad", CORE, "heel above which the sail is eased")
-    heel_ease: float = _setting(2.0, 0.0, 100.0, "rad/rad", CORE, "sail eased per radian of heel beyond heel_limit")
+    heel_limit: float = _setting(60.0 * _DEG, 0.0, math.pi / 2, "rad", CORE,
+                                 "predicted heel to leeward above which the sail is depowered")
+    depower_span: float = _setting(
+        15.0 * _DEG, 0.01, math.pi / 2, "rad", CORE,
+        "predicted heel beyond heel_limit at which the sail lies along the apparent wind (no force); linear "
+        "from the trim in between")
+    heel_lookahead: float = _setting(1.5, 0.0, 10.0, "s", CORE,
+                                     "the heel is predicted this far ahead from the heel rate")
     arrival_radius: float = _setting(10.0, 0.1, 1000.0, "m", CORE, "default arrival radius")
     max_leeway_correction: float = _setting(
         15.0 * _DEG, 0.0, 1.0, "rad", CORE,
@@ -81,17 +88,6 @@ class AutopilotSettings:
         50.0, 0.0, 1e4, "m", TACTICS,
         "within this distance of a target it can fetch the boat steers straight at it, never on a gybe angle "
         "(a fast turn there crash-gybes)")
-    shoot_reach: float = _setting(
-        1.2, 0.0, 100.0, "m/(m/s)^2", TACTICS,
-        "how far to windward the momentum carries the boat when it luffs up from a beat, per speed squared; within "
-        "final_approach of a target on its side, at most shoot_reach v^2 to windward of the arrival circle, the "
-        "boat shoots it")
-    shoot_coast: float = _setting(
-        3.5, 0.0, 100.0, "m/(m/s)^2", TACTICS,
-        "how far the boat coasts along its track while shooting, per speed squared; it shoots only targets within "
-        "shoot_coast v^2 (0: never shoot)")
-    pinch_angle: float = _setting(45.0 * _DEG, 0.1, math.pi / 2, "rad", TACTICS,
-                                  "true wind angle of the bow while shooting")
     reach_margin: float = _setting(
         20.0 * _DEG, 0.0, math.pi / 2, "rad", TACTICS,
         "height banked on a tight reach: a target less than this outside the layline (beyond final_approach) turns "
@@ -139,10 +135,6 @@ class AutopilotSettings:
         "the cycle runs only while the gust level is below this times min(1, pinch_wind_light / tws): in gusts "
         "the plain beat, which plays the shifts, gains more, and in strong wind a gust of the same relative size "
         "heels the boat more (0: never cycle)")
-    pinch_heel_limit: float = _setting(
-        50.0 * _DEG, 0.0, math.pi / 2, "rad", PINCH_AND_FOOT,
-        "the heel limit while the cycle runs (heel_limit otherwise): in steady wind no gust comes to knock the "
-        "boat down")
 
     def __post_init__(self):
         for f in fields(self):
@@ -228,9 +220,11 @@ def wrap(angle):
     return (np.asarray(angle) + math.pi) % (2.0 * math.pi) - math.pi
 
 
-ORDER_FLOATS = ("target_x", "target_y", "arrival_radius", "heading_setpoint")
-"""What a boat is told, (N,) floats: the target, world m, its arrival radius, m, and the heading to hold
-(MODE_HEADING), rad. The autopilot reads them and never writes them."""
+ORDER_FLOATS = ("target_x", "target_y", "arrival_radius", "heading_setpoint", "heading_gain")
+"""What a boat is told, (N,) floats: the target, world m, its arrival radius, m, the heading to hold
+(MODE_HEADING), rad, and the heading hold's rudder gain, rad/rad (0: the autopilot's own rudder law; above 0,
+that gain on the heading error alone, the polar's windward mode). The autopilot reads them and never writes
+them."""
 
 ORDER_INTS = ("mode",)
 """What steers a boat, (N,) int: MODE_*."""
@@ -265,8 +259,9 @@ lost to windward (docs/autopilot.md has the measured levels)."""
 PINCH_WIND_SPAN_MIN = 1e-6
 """m/s: the least span between pinch_wind_light and pinch_wind_strong the interpolation divides by."""
 
-SHOOT_END_SPEED = 0.5
-"""A shoot ends when the boat has slowed to this, m/s."""
+WEAR_CENTRE_SPEED = 1.5
+"""m/s: only a boat faster than this sheets its sail to the centre line while wearing in strong wind; a slower
+one turns too slowly to slam the sail across, and sheeting in across a beam wind from rest knocks it down."""
 
 WEAR_DONE = math.radians(20.0)
 """A change of tack through downwind ends within this of the new heading, rad."""

@@ -95,7 +95,7 @@ class NumpyEnsemble(Ensemble):
         memory = {n: q[n] for n in MEMORY_FLOATS + MEMORY_INTS}
         q["rudder_cmd"], q["sail_cmd"], memory = numpy_autopilot(
             t, self.dt, running, instruments, orders, memory, q["rudder_cmd"], q["sail_cmd"], self.settings_array,
-            polar_rows, lim.rudder_max, lim.sail_max)
+            polar_rows, self.boat.masthead_height, lim.rudder_max, lim.sail_max)
         q.update(memory)
 
     def _advance(self, n_steps: int) -> None:

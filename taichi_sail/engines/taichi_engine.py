@@ -190,7 +190,8 @@ def _build_kernels():
                 rudder: nd1, sail: nd1, rudder_cmd: nd1, sail_cmd: nd1,
                 status: ndi, stop_time: nd1, start_step: ndi, wind_x: nd1, wind_y: nd1,
                 mode: ndi, tack_side: ndi, tacks: ndi, gybes: ndi, zone: ndi, wearing: ndi,
-                target_x: nd1, target_y: nd1, arrival_radius: nd1, heading_setpoint: nd1, last_tack_time: nd1,
+                target_x: nd1, target_y: nd1, arrival_radius: nd1, heading_setpoint: nd1, heading_gain: nd1,
+                last_tack_time: nd1,
                 wind_est_x: nd1, wind_est_y: nd1, wind_mean_x: nd1, wind_mean_y: nd1, foot_start_time: nd1,
                 wind_gust: nd1, path_length: nd1, max_heel: nd1,
                 boat: nd2, wind_par: nd2, omega: nd3, phase: nd3, limits: nd1,
@@ -202,7 +203,7 @@ def _build_kernels():
                 gam_cmd, dlt_cmd = rudder_cmd[i], sail_cmd[i]
                 orders = ap["Orders"](mode=mode[i], target=vec2(target_x[i], target_y[i]),
                                       arrival_radius=arrival_radius[i], heading_setpoint=heading_setpoint[i],
-                                      design=design[i])
+                                      heading_gain=heading_gain[i], design=design[i])
                 mem = ap["Memory"](side=tack_side[i], tacks=tacks[i], gybes=gybes[i], zone=zone[i], wearing=wearing[i],
                                    last_tack_time=last_tack_time[i], wind_est=vec2(wind_est_x[i], wind_est_y[i]),
                                    wind_mean=vec2(wind_mean_x[i], wind_mean_y[i]),

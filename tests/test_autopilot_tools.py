@@ -1,0 +1,64 @@
+"""Smoke tests of the autopilot's tools: the acceptance run (tools/acceptance.py), small."""
+
+import importlib.util
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from taichi_sail.control.settings import AutopilotSettings, PolarAngles
+
+TOOLS = Path(__file__).resolve().parent.parent / "tools"
+
+
+def _tool(name):
+    spec = importlib.util.spec_from_file_location(name, TOOLS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.path.insert(0, str(TOOLS))  # the tools import each other
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(str(TOOLS))
+    return module
+
+
+def test_acceptance_run_summary_and_table(ti_cpu):
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
+
+    acc = _tool("acceptance")
+    angles = PolarAngles(beat_angle=(math.radians(75.0),) * 5, run_angle=(math.radians(150.0),) * 5,
+                         beat_sail=(math.radians(35.0),) * 5, beat_course=(math.radians(90.0),) * 5)
+    runs = [acc.run_one(acc.WIND_PRESETS["8"], seed, 3, 120.0, [0, 180], AutopilotSettings(), angles,
+                        lambda setup, s=None: TaichiEnsemble(setup, settings=s)) for seed in (1, 2)]
+    table = acc.summarize(runs)
+    assert sorted(table) == [((8.0, 1.0, 0.2), 0), ((8.0, 1.0, 0.2), 180)]
+    downwind = table[((8.0, 1.0, 0.2), 180)]["summary"]
+    assert downwind["boats"] == 6 and downwind["arrived"] == 100.0  # 300 m downwind within 120 s
+    assert table[((8.0, 1.0, 0.2), 0)]["summary"]["arrived"] == 0.0
+    for row in table.values():
+        s = row["summary"]
+        assert s["arrived"] + s["capsized"] + s["start_knockdown"] + s["running"] == pytest.approx(100.0)
+    lines = acc.format_table(table, 120.0, markdown=True).splitlines()
+    assert len(lines) == 4 and lines[0].startswith("| wind |") and "[" in lines[2]  # a range over the seeds
+    assert np.isfinite(downwind["median_time"])
+
+
+@pytest.mark.parametrize("args", [["--wind", "7"], ["--seeds", "1,x"], ["--setting", "nope=1"],
+                                  ["--directions", "400"]])
+def test_acceptance_refuses_bad_options_with_status_2(args):
+    r = subprocess.run([sys.executable, str(TOOLS / "acceptance.py"), *args], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr and "error:" in r.stderr
+
+
+def test_settings_table_lists_every_setting_once():
+    from dataclasses import fields
+
+    rows = _tool("settings_table").rows()
+    names = [f.name for f in fields(AutopilotSettings)]
+    assert len(rows) == 2 + len(names)
+    assert all(sum(f"`{n}`" in r for r in rows) == 1 for n in names)
