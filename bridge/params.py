@@ -107,6 +107,11 @@ INDEX = {p.name: i for i, p in enumerate(PARAMS)}
 
 RETIRED_PARAMS = {
     "SAIL_NO_GO_ANGLE": "the engine's autopilot takes its angles from the design's polar",
+    "AP_HEEL_EASE": "the sail is depowered along the apparent wind (AP_HEEL_LIMIT, AP_DEPOWER_SPAN)",
+    "AP_PINCH_HEEL_LI": "one heel limit, AP_HEEL_LIMIT, holds while pinching too",
+    "AP_SHOOT_REACH": "the autopilot no longer shoots targets (it did not gain)",
+    "AP_SHOOT_COAST": "the autopilot no longer shoots targets (it did not gain)",
+    "AP_PINCH_ANGLE": "the autopilot no longer shoots targets (it did not gain)",
 }
 """Parameters earlier versions had and wrote to ``--params`` files, with why they went: a file that
 still holds one loads (the value is ignored, with a note on stderr) and loses it on its next rewrite."""
