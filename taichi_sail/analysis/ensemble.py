@@ -6,6 +6,7 @@ ensemble panel call. The autopilot's angles come from each design's cached polar
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
@@ -14,7 +15,9 @@ import numpy as np
 
 from taichi_sail.control.settings import AutopilotSettings
 from taichi_sail.engines.api import ARRIVED, DEFAULT_DT, RUNNING, STATUS_NAMES, EnsembleSetup
+from taichi_sail.errors import ParameterError
 from taichi_sail.model.params import BoatParams, WindParams, check_real, check_target
+from taichi_sail.model.physics import boat_table
 
 QUANTILES = {"min": 0.0, "p5": 0.05, "p25": 0.25, "p50": 0.5, "p75": 0.75, "p95": 0.95, "max": 1.0}
 
@@ -95,15 +98,36 @@ def run_ensemble(setup: EnsembleSetup, target: tuple[float, float], make_engine:
     ens = make_engine(setup, settings)
     ens.set_polar_angles(angles)
     ens.set_autopilot(True, tx, ty, arrival_radius)
-    chunk = max(1, int(round(track_dt / setup.dt)))
-    total_steps = int(round(duration / setup.dt))
-    tracks = {k: [] for k in ("t", "x", "y", "alpha", "beta")}
+    return sail(ens, (tx, ty), duration, n_tracks=n_tracks, track_dt=track_dt, progress=progress)
+
+
+TRACK_NAMES = ("x", "y", "alpha", "beta")
+
+
+def sail(ens, target: tuple[float, float], duration: float, n_tracks: int = 0, track_dt: float = 1.0,
+         progress: Callable | None = None, progress_every: float = 0.5) -> EnsembleResult:
+    """Advance a prepared ensemble (autopilot set) in launches of ``track_dt`` until every boat has
+    stopped or ``duration`` has passed, and read its outcomes.
+
+    Between launches only two counts (running, arrived; a reduction on the device) and the first
+    ``n_tracks`` boats' positions come back to the host; the per-boat outcomes are read once, at
+    the end. The launches are the same whatever the ensemble's size, so boat i's numbers are the
+    same in an ensemble of any size (the kernel's wind recurrence restarts at each launch).
+    ``progress(t, arrived_fraction, boat_steps_per_s)`` is called every ``progress_every`` wall
+    seconds and at the end.
+    """
+    tx, ty = target
+    n = ens.n_boats
+    n_tracks = min(max(int(n_tracks), 0), n)
+    chunk = max(1, int(round(track_dt / ens.dt)))
+    total_steps = int(round(duration / ens.dt))
+    tracks = {k: [] for k in ("t",) + TRACK_NAMES}
 
     def record():
         if n_tracks:
             tracks["t"].append(ens.t)
-            for k in ("x", "y", "alpha", "beta"):
-                tracks[k].append(ens.get(k)[:n_tracks])
+            for k, v in ens.get_first(TRACK_NAMES, n_tracks).items():
+                tracks[k].append(v)
 
     record()
     start = time.perf_counter()
@@ -116,40 +140,50 @@ def run_ensemble(setup: EnsembleSetup, target: tuple[float, float], make_engine:
         ens.advance(k)
         done += k
         boat_steps += running * k  # boats running at the chunk's start (an upper bound within a chunk)
-        status = ens.get("status")
-        running = int(np.count_nonzero(status == RUNNING))
+        running, arrived = ens.status_counts()
         record()
         now = time.perf_counter()
-        if progress is not None and (now - last_report > 0.5 or running == 0 or done >= total_steps):
-            progress(ens.t, float(np.mean(status == ARRIVED)), boat_steps / max(now - start, 1e-9))
+        if progress is not None and (now - last_report > progress_every or running == 0 or done >= total_steps):
+            progress(ens.t, arrived / n, boat_steps / max(now - start, 1e-9))
             last_report = now
         if running == 0:
             break
     if hasattr(ens, "sync"):
         ens.sync()
     wall = time.perf_counter() - start
-    snap = ens.snapshot()
-    arrival = np.where(snap["status"] == ARRIVED, snap["stop_time"], np.nan)
+    status = ens.get("status")
+    arrival = np.where(status == ARRIVED, ens.get("stop_time").astype(np.float64), np.nan)
+    distance = np.hypot(tx - ens.get("x").astype(np.float64), ty - ens.get("y").astype(np.float64))
     return EnsembleResult(
-        status=snap["status"], arrival_time=arrival,
-        distance_to_target=np.hypot(tx - snap["x"], ty - snap["y"]),
-        path_length=snap["path_length"], tacks=snap["tacks"], gybes=snap["gybes"], max_heel=snap["max_heel"],
+        status=status, arrival_time=arrival, distance_to_target=distance,
+        path_length=ens.get("path_length").astype(np.float64), tacks=ens.get("tacks"), gybes=ens.get("gybes"),
+        max_heel=ens.get("max_heel").astype(np.float64),
         tracks={k: np.asarray(v) for k, v in tracks.items()} if n_tracks else {},
         simulated_time=ens.t, wall_seconds=wall, boat_steps=boat_steps)
 
 
 def build_setup(n_boats: int, design: BoatParams | Sequence[BoatParams], wind: WindParams, seed: int,
-                dt: float = DEFAULT_DT, realizations: int | None = None) -> EnsembleSetup:
+                dt: float = DEFAULT_DT, realizations: int | None = None, start: int = 0,
+                stop: int | None = None) -> EnsembleSetup:
     """Boats with their winds. For several designs, ``realizations`` winds per design: realization j
-    of every design uses wind j (common random numbers), so designs are compared in the same winds."""
-    from taichi_sail.model.wind import draw_randoms
+    of every design uses wind j (common random numbers), so designs are compared in the same winds.
 
+    ``start``, ``stop``: only boats start..stop-1 of that ensemble (a chunk), built without the rest.
+    """
     if isinstance(design, BoatParams):
-        return EnsembleSetup.build(n_boats, design, wind, seed=seed, dt=dt)
-    designs = list(design)
-    r = draw_randoms(seed, realizations)
-    boats = [d for d in designs for _ in range(realizations)]
-    return EnsembleSetup.build(len(boats), boats, wind, randoms=np.tile(r, (len(designs), 1, 1, 1)), dt=dt)
+        designs, realizations = [design], n_boats
+    else:
+        designs = list(design)
+    total = len(designs) * realizations
+    stop = total if stop is None else stop
+    if not (0 <= start < stop <= total):
+        raise ParameterError("boats", (start, stop), f"a range within [0, {total}]")
+    design_index = (np.arange(start, stop, dtype=np.int64) // realizations).astype(np.int32)
+    setup = EnsembleSetup.build(stop - start, designs[0], wind, seed=seed, dt=dt, wind_offset=start,
+                                wind_period=realizations if len(designs) > 1 else 0)
+    # every design keeps its row, also in a chunk that has no boat of it (the polar table is per design)
+    return dataclasses.replace(setup, design_table=boat_table(designs), unique_designs=designs,
+                               design_index=design_index)
 
 
 __all__ = ["EnsembleResult", "run_ensemble", "build_setup", "BOATS_CSV_HEADER"]

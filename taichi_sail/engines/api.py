@@ -16,9 +16,11 @@ The step (both engines, identically):
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
@@ -37,7 +39,7 @@ from taichi_sail.errors import ParameterError
 from taichi_sail.model.constants import START_RUDDER, START_SAIL, START_YAW
 from taichi_sail.model.params import BoatParams, WindParams, check_real
 from taichi_sail.model.physics import BOAT_COLUMNS, STATE_NAMES, boat_table
-from taichi_sail.model.wind import check_randoms, draw_randoms, frequencies_and_phases
+from taichi_sail.model.wind import check_randoms, frequencies_and_phases, randoms_of_boats, seed_key
 
 DEFAULT_DT = 0.02
 """Default RK4 step, s. tests/test_integration.py shows halving it moves the reference
@@ -72,103 +74,170 @@ class ActuatorLimits:
         return np.array([self.rudder_max, self.sail_max, self.rudder_rate, self.sail_rate])
 
 
+class DesignsView(Sequence):
+    """The BoatParams of every boat, (N,), without a list of N references: boat i's design is
+    ``unique_designs[design_index[i]]``."""
+
+    def __init__(self, unique_designs: list, design_index: np.ndarray):
+        self._unique, self._index = unique_designs, design_index
+
+    def __len__(self) -> int:
+        return int(self._index.size)
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self._unique[j] for j in self._index[i]]
+        return self._unique[int(self._index[i])]
+
+
 @dataclass
 class EnsembleSetup:
-    """Everything fixed for a run of N boats.
+    """Everything fixed for a run of N boats, stored per design and per wind where it can be.
 
     Attributes
     ----------
-    boats : ndarray (N, len(BOAT_COLUMNS)) derived boat quantities, SI (``physics.boat_table``)
+    design_table : ndarray (n_designs, len(BOAT_COLUMNS)) derived quantities of each distinct
+        design, SI (``physics.boat_table``)
+    unique_designs : the distinct designs (BoatParams), the rows of design_table, in order of first appearance
+    design_index : ndarray (N,) int32, each boat's row of design_table
     wind : ndarray (N, 3) wind parameters [mu_v m/s, sigma_v m/s, sigma_theta rad]
-    omega, phase : ndarray (N, 2, 16) wind frequencies rad/s and phases rad, [function, k-1]
     dt : float, s
     limits : ActuatorLimits
-    designs : list of the BoatParams per boat
-    unique_designs : the distinct designs, in order of first appearance
-    design_index : ndarray (N,) int32, each boat's index into unique_designs
+    seed : int, the randoms' seed (used when ``randoms`` is None)
+    randoms : ndarray (M, 2, 2, 16) or None: explicit randoms; None: drawn from ``seed`` by the
+        counter-based generator (``wind.draw_randoms``), which the Taichi kernel evaluates itself,
+        so nothing per boat is stored
+    wind_offset, wind_period : boat i sails in wind number w = (wind_offset + i) mod wind_period
+        (no wrap when wind_period is 0): the randoms of boat number w of ``seed``, or row w of
+        ``randoms``. A chunk of boats [a, b) of an ensemble has wind_offset a; a design sweep with R
+        winds per design has wind_period R (every design sails winds 0..R-1).
+
+    ``boats``, ``designs``, ``omega`` and ``phase`` give the per-boat arrays (N, ...) on demand.
     """
 
-    boats: np.ndarray
+    design_table: np.ndarray
+    design_index: np.ndarray
+    unique_designs: list = field(repr=False)
     wind: np.ndarray
-    omega: np.ndarray
-    phase: np.ndarray
     dt: float
     limits: ActuatorLimits
-    designs: list = field(repr=False)
-    unique_designs: list = field(default_factory=list, repr=False)
-    design_index: np.ndarray = field(default=None, repr=False)
-
-    def __post_init__(self):
-        if self.design_index is None:
-            order = {}
-            index = np.empty(len(self.designs), dtype=np.int32)
-            for i, d in enumerate(self.designs):
-                index[i] = order.setdefault(d, len(order))
-            self.unique_designs = list(order)
-            self.design_index = index
+    seed: int = 0
+    randoms: np.ndarray | None = field(default=None, repr=False)
+    wind_offset: int = 0
+    wind_period: int = 0
 
     @property
     def n_boats(self) -> int:
-        return self.boats.shape[0]
+        return int(self.design_index.size)
+
+    @property
+    def boats(self) -> np.ndarray:
+        """Derived boat quantities per boat, (N, len(BOAT_COLUMNS)), SI (a new array)."""
+        return self.design_table[self.design_index]
+
+    @property
+    def designs(self) -> DesignsView:
+        """The BoatParams of every boat, a sequence of N."""
+        return DesignsView(self.unique_designs, self.design_index)
+
+    def wind_numbers(self, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """The wind number of boats start..stop-1 (int64): which randoms each boat sails in."""
+        stop = self.n_boats if stop is None else stop
+        w = np.arange(self.wind_offset + start, self.wind_offset + stop, dtype=np.int64)
+        return w % self.wind_period if self.wind_period else w
+
+    def frequencies_and_phases(self, start: int = 0, stop: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """omega (rad/s) and phase (rad) of boats start..stop-1, each (stop - start, 2, 16)."""
+        w = self.wind_numbers(start, stop)
+        r = randoms_of_boats(self.seed, w) if self.randoms is None else self.randoms[w]
+        return frequencies_and_phases(r)
+
+    @functools.cached_property
+    def _omega_phase(self):
+        omega, phase = self.frequencies_and_phases()
+        return np.ascontiguousarray(omega), np.ascontiguousarray(phase)
+
+    @property
+    def omega(self) -> np.ndarray:
+        """Wind frequencies of every boat, (N, 2, 16) rad/s, [function, k-1] (computed once, on first use)."""
+        return self._omega_phase[0]
+
+    @property
+    def phase(self) -> np.ndarray:
+        """Wind phases of every boat, (N, 2, 16) rad, [function, k-1] (computed once, on first use)."""
+        return self._omega_phase[1]
+
+    def subset(self, start: int, stop: int) -> EnsembleSetup:
+        """Boats start..stop-1 as an ensemble of their own, each with the same design, wind parameters
+        and wind realization as in this one (the designs keep their numbering)."""
+        if not (0 <= start < stop <= self.n_boats):
+            raise ParameterError("boats", (start, stop), f"a range within [0, {self.n_boats}]")
+        return dataclasses.replace(self, design_index=self.design_index[start:stop].copy(),
+                                   wind=self.wind[start:stop].copy(), wind_offset=self.wind_offset + start)
 
     @classmethod
     def build(cls, n_boats: int = 1, boats: BoatParams | Sequence[BoatParams] | None = None,
               wind: WindParams | Sequence[WindParams] | None = None, seed: int = 0,
-              randoms=None, dt: float = DEFAULT_DT, limits: ActuatorLimits | None = None) -> EnsembleSetup:
+              randoms=None, dt: float = DEFAULT_DT, limits: ActuatorLimits | None = None,
+              wind_offset: int = 0, wind_period: int = 0) -> EnsembleSetup:
         """Set up ``n_boats`` boats.
 
         ``boats`` and ``wind`` are one value for all or a sequence with one per boat;
-        ``randoms`` (2, 2, 16) or (N, 2, 2, 16) overrides the ones drawn from ``seed``.
+        ``randoms`` (2, 2, 16) or (N, 2, 2, 16) overrides the ones drawn from ``seed``;
+        ``wind_offset`` and ``wind_period`` choose the winds drawn from ``seed`` (see the class).
         """
         if isinstance(n_boats, bool) or not isinstance(n_boats, (int, np.integer)) or not (1 <= n_boats <= 10**8):
             raise ParameterError("boats", n_boats, "an integer in [1, 100000000]")
+        for name, value in (("wind_offset", wind_offset), ("wind_period", wind_period)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+                raise ParameterError(name, value, "a non-negative integer")
         boats = BoatParams() if boats is None else boats
-        designs = [boats] * n_boats if isinstance(boats, BoatParams) else list(boats)
         wind = WindParams() if wind is None else wind
-        winds = [wind] * n_boats if isinstance(wind, WindParams) else list(wind)
-        if len(designs) != n_boats or len(winds) != n_boats:
+        if isinstance(boats, BoatParams):  # one design
+            unique, index = [boats], np.zeros(n_boats, dtype=np.int32)
+        else:
+            order: dict = {}
+            index = np.fromiter((order.setdefault(d, len(order)) for d in boats), dtype=np.int32)
+            unique = list(order)
+        winds = None if isinstance(wind, WindParams) else list(wind)
+        if index.size != n_boats or (winds is not None and len(winds) != n_boats):
             raise ParameterError("boats", n_boats, "one boat design and one wind per boat")
         dt = check_real("dt", dt, 1e-5, 1.0)
         if randoms is None:
-            r = draw_randoms(seed, n_boats)
+            seed_key(seed)  # validates the seed
         else:
-            r = check_randoms(randoms, n_boats)
-            if r.shape[0] == 1 and n_boats > 1:
-                r = np.broadcast_to(r, (n_boats, *r.shape[1:]))
-        omega, phase = frequencies_and_phases(r)
-        if isinstance(wind, WindParams):
+            randoms = check_randoms(randoms, n_boats)
+            if randoms.shape[0] == 1:
+                wind_offset, wind_period = 0, 1  # one realization for every boat
+            else:
+                wind_offset, wind_period = 0, n_boats
+        if winds is None:
             wind_table = np.broadcast_to(np.array([wind.mean, wind.std, wind.dir_std]), (n_boats, 3)).copy()
         else:
             wind_table = np.array([[w.mean, w.std, w.dir_std] for w in winds], dtype=np.float64)
-        if isinstance(boats, BoatParams):  # one design: derive it once, broadcast
-            table = np.broadcast_to(boat_table(boats), (n_boats, len(BOAT_COLUMNS))).copy()
-            extra = {"unique_designs": [boats], "design_index": np.zeros(n_boats, dtype=np.int32)}
-        else:
-            table, extra = boat_table(designs), {}
-        return cls(boats=table, wind=wind_table, omega=np.ascontiguousarray(omega),
-                   phase=np.ascontiguousarray(phase), dt=dt, limits=limits or ActuatorLimits(),
-                   designs=designs, **extra)
+        return cls(design_table=boat_table(unique),
+                   design_index=index, unique_designs=unique, wind=wind_table, dt=dt,
+                   limits=limits or ActuatorLimits(), seed=int(seed), randoms=randoms,
+                   wind_offset=int(wind_offset), wind_period=int(wind_period))
+
+
+START_VALUES = {name: 0.0 for name in STATE_NAMES}
+START_VALUES.update(alpha=START_YAW, rudder=START_RUDDER, sail=START_SAIL, rudder_cmd=START_RUDDER,
+                    sail_cmd=START_SAIL, stop_time=math.nan)
+START_VALUES.update({name: 0.0 for name in AUTOPILOT_FLOATS})
+START_VALUES.update(arrival_radius=AutopilotSettings().arrival_radius, last_tack_time=-1e9)
+START_VALUES.update(status=RUNNING)
+START_VALUES.update({name: 0 for name in AUTOPILOT_INTS})
+START_VALUES.update(tack_side=1)
+"""Every boat starts with the same values (seed section 3.1; the autopilot in manual mode, no target,
+no wind estimate yet): one value per quantity."""
 
 
 def start_state(n_boats: int) -> dict[str, np.ndarray]:
     """The seed's starting values (section 3.1) for N boats, and the autopilot's initial
     state (manual mode, no target, no wind estimate yet), arrays (N,)."""
-    state = {name: np.zeros(n_boats) for name in STATE_NAMES}
-    state["alpha"][:] = START_YAW
-    state["rudder"] = np.full(n_boats, START_RUDDER)
-    state["sail"] = np.full(n_boats, START_SAIL)
-    state["rudder_cmd"] = state["rudder"].copy()
-    state["sail_cmd"] = state["sail"].copy()
-    state["stop_time"] = np.full(n_boats, np.nan)
-    for name in AUTOPILOT_FLOATS:
-        state[name] = np.zeros(n_boats)
-    state["arrival_radius"][:] = AutopilotSettings().arrival_radius
-    state["last_tack_time"][:] = -1e9
-    state["status"] = np.zeros(n_boats, dtype=np.int32)
-    for name in AUTOPILOT_INTS:
-        state[name] = np.zeros(n_boats, dtype=np.int32)
-    state["tack_side"][:] = 1
-    return state
+    return {name: np.full(n_boats, value, dtype=np.int32 if name in INT_QUANTITIES else np.float64)
+            for name, value in START_VALUES.items()}
 
 
 FLOAT_QUANTITIES = STATE_NAMES + ("rudder", "sail", "rudder_cmd", "sail_cmd", "stop_time") + AUTOPILOT_FLOATS
@@ -304,4 +373,14 @@ class Ensemble:
         return wind_velocity(t, s.omega, s.phase, s.wind[:, 0], s.wind[:, 1], s.wind[:, 2])
 
     def boat_column(self, name: str) -> np.ndarray:
-        return self.setup.boats[:, BOAT_COLUMNS.index(name)]
+        s = self.setup
+        return s.design_table[s.design_index, BOAT_COLUMNS.index(name)]
+
+    def status_counts(self) -> tuple[int, int]:
+        """(running, arrived): how many boats are RUNNING and ARRIVED."""
+        status = self.get("status")
+        return int(np.count_nonzero(status == RUNNING)), int(np.count_nonzero(status == ARRIVED))
+
+    def get_first(self, names: Sequence[str], k: int) -> dict[str, np.ndarray]:
+        """The first k boats' values of some quantities, each (k,) (engines on a device copy only those)."""
+        return {n: self.get(n)[:k] for n in names}

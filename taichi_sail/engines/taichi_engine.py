@@ -11,10 +11,14 @@ The wind (section 3.2) is evaluated exactly but cheaply: at the start of a launc
 every ``WIND_RESYNC`` steps, sin and cos of each of the 32 phases are computed directly;
 in between they are advanced by rotation through omega*dt/2 (sines of t + dt/2 and t + dt
 from those of t), which is exact up to rounding (tests/test_wind.py bounds the difference
-to direct evaluation over 1e5 steps).
+to direct evaluation over 1e5 steps). The phases' frequencies and offsets come from the boat's
+randoms, which the kernel draws itself from (seed, wind number) with the same counter-based
+SplitMix64 as ``wind.draw_randoms`` (bit for bit: the same 64-bit integer arithmetic and the same
+float64 operations, rounded to the working precision at the end), so an ensemble drawn from a seed
+stores no randoms; explicit randoms are read from arrays instead.
+
+The boat table has one row per design (``design[i]`` picks it), the wind parameters one per boat.
 """
-
-
 
 import math
 
@@ -37,8 +41,16 @@ from taichi_sail.control.settings import (
     AutopilotSettings,
 )
 from taichi_sail.engines import runtime
-from taichi_sail.engines.api import FLOAT_QUANTITIES, INT_QUANTITIES, Ensemble, EnsembleSetup, start_state
+from taichi_sail.engines.api import FLOAT_QUANTITIES, INT_QUANTITIES, START_VALUES, Ensemble, EnsembleSetup
 from taichi_sail.model.physics import BOAT_COLUMNS, STATE_NAMES
+from taichi_sail.model.wind import (
+    FREQUENCY_DIVISORS,
+    GOLDEN_GAMMA,
+    HASHES_PER_BOAT,
+    N_TERMS,
+    frequencies_and_phases,
+    seed_key,
+)
 
 WIND_RESYNC = 64
 """Steps between direct evaluations of the wind sines (bounds rounding drift)."""
@@ -62,7 +74,11 @@ def _build_kernels():
     nd2 = ti.types.ndarray(dtype=float, ndim=2)
     nd3 = ti.types.ndarray(dtype=float, ndim=3)
     ndi = ti.types.ndarray(dtype=ti.i32, ndim=1)
+    nd64 = ti.types.ndarray(dtype=ti.f64, ndim=1)
     C = _COL
+    u64 = ti.u64
+    HASHES = HASHES_PER_BOAT
+    K_TWO_PI, K_WORD_SCALE = N_TERMS, N_TERMS + 1  # in wind_consts after the 16 frequency divisors
 
     @ti.func
     def rot(v, phi):
@@ -98,7 +114,8 @@ def _build_kernels():
 
     @ti.func
     def derivative(i, boat: ti.template(), s, cg, sg, cd, sd, wind):
-        """d/dt of s = [x, y, vx, vy, alpha, alpha_dot, beta, beta_dot] (ti.Vector 8), with the
+        """d/dt of s = [x, y, vx, vy, alpha, alpha_dot, beta, beta_dot] (ti.Vector 8) of a boat of
+        design row i of ``boat``, with the
         rudder and sail given by their cosines and sines (cg, sg, cd, sd: held through a step).
 
         cos and sin of alpha and beta are taken once per evaluation; every rotation of
@@ -157,22 +174,76 @@ def _build_kernels():
         return speed * vec2(ti.cos(direction), ti.sin(direction))
 
     @ti.func
-    def load_phases(i, f, t, omega: ti.template(), phase: ti.template()):
+    def splitmix64(z):
+        """SplitMix64's output function (``wind._splitmix64``) on a u64, wrapping mod 2^64."""
+        z ^= ti.bit_shr(z, 30)
+        z *= u64(0xBF58476D1CE4E5B9)
+        z ^= ti.bit_shr(z, 27)
+        z *= u64(0x94D049BB133111EB)
+        z ^= ti.bit_shr(z, 31)
+        return z
+
+    @ti.func
+    def boat_hash(w, j, key):
+        """Hash j of wind number w's stream: SplitMix64 of ((w * 32 + j + 1) * gamma + key)."""
+        z = (ti.cast(w, u64) * u64(HASHES) + u64(j + 1)) * u64(GOLDEN_GAMMA) + key
+        return splitmix64(z)
+
+    @ti.func
+    def word_uniform(h, high, consts: ti.template()):
+        """The 32-bit word ``high`` (0 low, 1 high) of hash h as (word + 1) / 2^32, float64."""
+        word = h & u64(0xFFFFFFFF)
+        if high == 1:
+            word = ti.bit_shr(h, 32)
+        return (ti.cast(word, ti.f64) + 1.0) * consts[K_WORD_SCALE]
+
+    @ti.func
+    def wind_number(i, offset, period):
+        w = ti.cast(i, ti.i64) + offset
+        if period > 0:
+            w = w % period
+        return w
+
+    @ti.func
+    def wind_terms(w, f, counter, key, omega: ti.template(), phase: ti.template(), consts: ti.template()):
+        """omega_k and phi_k of function f (0 speed, 1 direction) of wind number w, each vec16:
+        drawn from the seed's key (counter != 0) or read from the explicit arrays."""
+        om = vec16(0.0)
+        ph = vec16(0.0)
+        if counter != 0:
+            # word f*32 + k holds r1_k and word f*32 + 16 + k holds r2_k (wind.RANDOMS_SHAPE);
+            # hash m gives words 2m (low half) and 2m + 1 (high half)
+            for j in ti.static(range(N_TERMS // 2)):
+                h1 = boat_hash(w, f * HASHES // 2 + j, key)
+                h2 = boat_hash(w, f * HASHES // 2 + N_TERMS // 2 + j, key)
+                for b in ti.static(range(2)):
+                    r1 = word_uniform(h1, b, consts)
+                    r2 = word_uniform(h2, b, consts)
+                    om[2 * j + b] = ti.cast(r1 / consts[2 * j + b], float)
+                    ph[2 * j + b] = ti.cast(consts[K_TWO_PI] * r2 / r1, float)
+        else:
+            for k in ti.static(range(16)):
+                om[k] = omega[w, f, k]
+                ph[k] = phase[w, f, k]
+        return om, ph
+
+    @ti.func
+    def load_phases(t, om, ph):
         s = vec16(0.0)
         c = vec16(0.0)
         for k in ti.static(range(16)):
-            a = omega[i, f, k] * t + phase[i, f, k]
+            a = om[k] * t + ph[k]
             s[k] = ti.sin(a)
             c[k] = ti.cos(a)
         return s, c
 
     @ti.func
-    def half_step_rotors(i, f, dt, omega: ti.template()):
+    def half_step_rotors(dt, om):
         cs = vec16(0.0)
         sn = vec16(0.0)
         for k in ti.static(range(16)):
-            cs[k] = ti.cos(omega[i, f, k] * dt / 2.0)
-            sn[k] = ti.sin(omega[i, f, k] * dt / 2.0)
+            cs[k] = ti.cos(om[k] * dt / 2.0)
+            sn[k] = ti.sin(om[k] * dt / 2.0)
         return cs, sn
 
     @ti.func
@@ -229,7 +300,8 @@ def _build_kernels():
                 wind_est_x: nd1, wind_est_y: nd1, wind_mean_x: nd1, wind_mean_y: nd1,
                 path_length: nd1, max_heel: nd1, foot_start_time: nd1, wind_gust: nd1,
                 boat: nd2, wind_par: nd2, omega: nd3, phase: nd3, limits: nd1,
-                settings: nd1, polar: nd2, design: ndi):
+                settings: nd1, polar: nd2, design: ndi,
+                counter: ti.i32, key: ti.u64, wind_offset: ti.i64, wind_period: ti.i64, wind_consts: nd64):
         for i in range(x.shape[0]):
             if status[i] == 0:
                 s = ti.Vector([x[i], y[i], vx[i], vy[i], alpha[i], alpha_dot[i], beta[i], beta_dot[i]])
@@ -246,23 +318,29 @@ def _build_kernels():
                 d = design[i]
                 gain = ti.min(1.0, dt / settings[S["wind_time_constant"]])
                 slow = ti.min(1.0, dt / settings[S["mean_wind_time_constant"]])
-                cs0, sn0 = half_step_rotors(i, 0, dt, omega)
-                cs1, sn1 = half_step_rotors(i, 1, dt, omega)
+                w_i = wind_number(i, wind_offset, wind_period)
+                om0, ph0 = wind_terms(w_i, 0, counter, key, omega, phase, wind_consts)
+                om1, ph1 = wind_terms(w_i, 1, counter, key, omega, phase, wind_consts)
+                cs0, sn0 = half_step_rotors(dt, om0)
+                cs1, sn1 = half_step_rotors(dt, om1)
                 t0 = step0 * dt
-                s0, c0 = load_phases(i, 0, t0, omega, phase)
-                s1, c1 = load_phases(i, 1, t0, omega, phase)
+                s0, c0 = load_phases(t0, om0, ph0)
+                s1, c1 = load_phases(t0, om1, ph1)
                 n = 0
                 while n < n_steps:
                     t = (step0 + n) * dt
                     if n > 0 and n % WIND_RESYNC == 0:
-                        s0, c0 = load_phases(i, 0, t, omega, phase)
-                        s1, c1 = load_phases(i, 1, t, omega, phase)
+                        # drawn again rather than kept: 64 more values per boat would not stay in registers
+                        om0, ph0 = wind_terms(w_i, 0, counter, key, omega, phase, wind_consts)
+                        om1, ph1 = wind_terms(w_i, 1, counter, key, omega, phase, wind_consts)
+                        s0, c0 = load_phases(t, om0, ph0)
+                        s1, c1 = load_phases(t, om1, ph1)
                     w0 = wind_from_sums(i, wind_par, s0.sum(), s1.sum())
                     if m != 0:
                         # instruments: masthead apparent wind (hull frame), then the wind triangle
                         vel = vec2(s[2], s[3])
                         aw = rot(w0 - vel, -s[4])
-                        aw[1] -= boat[i, C["masthead_height"]] * s[7]
+                        aw[1] -= boat[d, C["masthead_height"]] * s[7]
                         tw = rot(aw, s[4]) + vel
                         if est[0] == 0.0 and est[1] == 0.0:  # no estimate yet
                             est = tw
@@ -426,10 +504,10 @@ def _build_kernels():
                     s1, c1 = rotate_phases(hs1, hc1, cs1, sn1)
                     w1 = wind_from_sums(i, wind_par, s0.sum(), s1.sum())
                     cg, sg, cd, sd = ti.cos(gam), ti.sin(gam), ti.cos(dlt), ti.sin(dlt)
-                    k1 = derivative(i, boat, s, cg, sg, cd, sd, w0)
-                    k2 = derivative(i, boat, s + dt / 2.0 * k1, cg, sg, cd, sd, wh)
-                    k3 = derivative(i, boat, s + dt / 2.0 * k2, cg, sg, cd, sd, wh)
-                    k4 = derivative(i, boat, s + dt * k3, cg, sg, cd, sd, w1)
+                    k1 = derivative(d, boat, s, cg, sg, cd, sd, w0)
+                    k2 = derivative(d, boat, s + dt / 2.0 * k1, cg, sg, cd, sd, wh)
+                    k3 = derivative(d, boat, s + dt / 2.0 * k2, cg, sg, cd, sd, wh)
+                    k4 = derivative(d, boat, s + dt * k3, cg, sg, cd, sd, w1)
                     new = s + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
                     finite = 1
                     for q in ti.static(range(8)):
@@ -464,18 +542,22 @@ def _build_kernels():
 
     @ti.kernel
     def wind_series(n_steps: ti.i32, dt: float, boat_index: ti.i32, wind_par: nd2, omega: nd3, phase: nd3,
+                    counter: ti.i32, key: ti.u64, wind_offset: ti.i64, wind_period: ti.i64, wind_consts: nd64,
                     out: nd2):
         """The kernel's wind (recurrence) at t = 0, dt/2, dt, ... for one boat: out (2 n + 1, 2)."""
         for _ in range(1):
             i = boat_index
-            cs0, sn0 = half_step_rotors(i, 0, dt, omega)
-            cs1, sn1 = half_step_rotors(i, 1, dt, omega)
-            s0, c0 = load_phases(i, 0, 0.0, omega, phase)
-            s1, c1 = load_phases(i, 1, 0.0, omega, phase)
+            w_i = wind_number(i, wind_offset, wind_period)
+            om0, ph0 = wind_terms(w_i, 0, counter, key, omega, phase, wind_consts)
+            om1, ph1 = wind_terms(w_i, 1, counter, key, omega, phase, wind_consts)
+            cs0, sn0 = half_step_rotors(dt, om0)
+            cs1, sn1 = half_step_rotors(dt, om1)
+            s0, c0 = load_phases(0.0, om0, ph0)
+            s1, c1 = load_phases(0.0, om1, ph1)
             for n in range(n_steps):
                 if n > 0 and n % WIND_RESYNC == 0:
-                    s0, c0 = load_phases(i, 0, n * dt, omega, phase)
-                    s1, c1 = load_phases(i, 1, n * dt, omega, phase)
+                    s0, c0 = load_phases(n * dt, om0, ph0)
+                    s1, c1 = load_phases(n * dt, om1, ph1)
                 w = wind_from_sums(i, wind_par, s0.sum(), s1.sum())
                 out[2 * n, 0], out[2 * n, 1] = w[0], w[1]
                 hs0, hc0 = rotate_phases(s0, c0, cs0, sn0)
@@ -487,7 +569,25 @@ def _build_kernels():
             w = wind_from_sums(i, wind_par, s0.sum(), s1.sum())
             out[2 * n_steps, 0], out[2 * n_steps, 1] = w[0], w[1]
 
-    return {"advance": advance, "wind_series": wind_series, "derivative": derivative,
+    @ti.kernel
+    def status_counts(status: ndi) -> ti.types.vector(2, ti.i32):
+        """(running, arrived) counted on the device: the run loop's only per-second read-back."""
+        running = 0
+        arrived = 0
+        for i in range(status.shape[0]):
+            if status[i] == 0:
+                running += 1
+            elif status[i] == 1:
+                arrived += 1
+        return ti.Vector([running, arrived])
+
+    @ti.kernel
+    def gather_first(k: ti.i32, src: nd1, out: nd1):
+        for j in range(k):
+            out[j] = src[j]
+
+    return {"advance": advance, "wind_series": wind_series, "status_counts": status_counts,
+            "gather_first": gather_first, "derivative": derivative,
             "rot": rot, "vec2": vec2}
 
 
@@ -503,7 +603,12 @@ def kernels() -> dict:
 
 
 class TaichiEnsemble(Ensemble):
-    """N boats on the Taichi runtime initialised by ``runtime.init`` (arch and precision)."""
+    """N boats on the Taichi runtime initialised by ``runtime.init`` (arch and precision).
+
+    Device memory per boat: the state and autopilot quantities (``FLOAT_QUANTITIES``,
+    ``INT_QUANTITIES``), the wind parameters and the design index; per design one boat-table row;
+    randoms only when they are explicit (``EnsembleSetup.randoms``).
+    """
 
     engine_name = "taichi"
 
@@ -520,20 +625,27 @@ class TaichiEnsemble(Ensemble):
         self.real = np.float64 if self.precision == "f64" else np.float32
         fp = ti.f64 if self.precision == "f64" else ti.f32
         n = self.n_boats
-        init = start_state(n)
         self._arrays = {}
-        for name in FLOAT_QUANTITIES:
-            self._arrays[name] = ti.ndarray(fp, shape=n)
-            self._arrays[name].from_numpy(init[name].astype(self.real))
-        for name in INT_QUANTITIES:
-            self._arrays[name] = ti.ndarray(ti.i32, shape=n)
-            self._arrays[name].from_numpy(init[name].astype(np.int32))
+        for name in FLOAT_QUANTITIES + INT_QUANTITIES:
+            # every boat starts alike: filled on the device, no (N,) host array
+            self._arrays[name] = ti.ndarray(ti.i32 if name in INT_QUANTITIES else fp, shape=n)
+            self._arrays[name].fill(START_VALUES[name])
+        if setup.randoms is None:
+            self._wind_source = (1, seed_key(setup.seed), setup.wind_offset, setup.wind_period)
+            omega = phase = np.zeros((1, 2, N_TERMS))  # unread: the kernel draws the randoms
+        else:
+            self._wind_source = (0, 0, setup.wind_offset, setup.wind_period)
+            omega, phase = frequencies_and_phases(setup.randoms)
         self._params = {}
-        for name, value in (("boat", setup.boats), ("wind_par", setup.wind), ("omega", setup.omega),
-                            ("phase", setup.phase), ("limits", setup.limits.as_array())):
+        for name, value in (("boat", setup.design_table), ("wind_par", setup.wind), ("omega", omega),
+                            ("phase", phase), ("limits", setup.limits.as_array())):
             self._params[name] = self._upload(value)
+        consts = ti.ndarray(ti.f64, shape=N_TERMS + 2)
+        consts.from_numpy(np.concatenate([FREQUENCY_DIVISORS, [2.0 * np.pi, 1.0 / 4294967296.0]]))
+        self._params["wind_consts"] = consts
         self._design_index = ti.ndarray(ti.i32, shape=n)
         self._design_index.from_numpy(setup.design_index.astype(np.int32))
+        self._gathered: dict = {}
         self._upload_autopilot_tables()
 
     def _upload(self, value: np.ndarray):
@@ -562,6 +674,29 @@ class TaichiEnsemble(Ensemble):
         values = np.broadcast_to(np.asarray(values, dtype=dtype), (self.n_boats,))
         self._arrays[name].from_numpy(np.ascontiguousarray(values))
 
+    def status_counts(self) -> tuple[int, int]:
+        self._check_alive()
+        running, arrived = kernels()["status_counts"](self._arrays["status"])
+        return int(running), int(arrived)
+
+    def get_first(self, names, k: int) -> dict[str, np.ndarray]:
+        """The first k boats' values, copied on the device into small arrays first (no (N,) transfer)."""
+        import taichi as ti
+
+        self._check_alive()
+        k = min(int(k), self.n_boats)
+        out = {}
+        for name in names:
+            if name in INT_QUANTITIES:
+                out[name] = self.get(name)[:k]
+                continue
+            key = (name, k)
+            if key not in self._gathered:
+                self._gathered[key] = ti.ndarray(ti.f64 if self.precision == "f64" else ti.f32, shape=max(k, 1))
+            kernels()["gather_first"](k, self._arrays[name], self._gathered[key])
+            out[name] = self._gathered[key].to_numpy()[:k]
+        return out
+
     def _advance(self, n_steps: int) -> None:
         self._check_alive()
         a, p = self._arrays, self._params
@@ -570,7 +705,8 @@ class TaichiEnsemble(Ensemble):
                              a["status"], a["stop_time"],
                              *(a[n] for n in AUTOPILOT_INTS + AUTOPILOT_FLOATS),  # the kernel's argument order
                              p["boat"], p["wind_par"], p["omega"], p["phase"], p["limits"],
-                             p["settings"], p["polar"], self._design_index)
+                             p["settings"], p["polar"], self._design_index,
+                             *self._wind_source, p["wind_consts"])
 
     def sync(self) -> None:
         import taichi as ti
@@ -584,5 +720,6 @@ class TaichiEnsemble(Ensemble):
         fp = ti.f64 if self.precision == "f64" else ti.f32
         out = ti.ndarray(fp, shape=(2 * n_steps + 1, 2))
         p = self._params
-        kernels()["wind_series"](n_steps, self.dt, boat_index, p["wind_par"], p["omega"], p["phase"], out)
+        kernels()["wind_series"](n_steps, self.dt, boat_index, p["wind_par"], p["omega"], p["phase"],
+                                 *self._wind_source, p["wind_consts"], out)
         return out.to_numpy()

@@ -41,37 +41,64 @@ def _splitmix64(z: np.ndarray) -> np.ndarray:
     return z
 
 
+GOLDEN_GAMMA = 0x9E3779B97F4A7C15
+"""SplitMix64's increment (the odd integer nearest 2^64 / golden ratio)."""
+
+WORDS_PER_BOAT = 2 * RANDOMS_SHAPE[1] * N_TERMS
+"""32-bit uniforms per boat (64): one 64-bit hash gives two."""
+
+HASHES_PER_BOAT = WORDS_PER_BOAT // 2
+
+FREQUENCY_DIVISORS = 4.0 * 1.15 ** np.arange(1, N_TERMS + 1, dtype=np.float64)
+"""4 * 1.15^k, k = 1..16: omega_k = r1_k / FREQUENCY_DIVISORS[k-1] (the kernel uses the same values)."""
+
+
+def seed_key(seed: int) -> int:
+    """The 64-bit key of a seed: SplitMix64 of (seed * gamma + gamma); the stream of boat i, hash j
+    is SplitMix64 of ((i * 32 + j + 1) * gamma + key), mod 2^64."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not (0 <= seed < 2**63):
+        raise ParameterError("seed", seed, "an integer in [0, 2**63)")
+    golden = np.uint64(GOLDEN_GAMMA)
+    with np.errstate(over="ignore"):
+        return int(_splitmix64(np.array([seed], dtype=np.uint64) * golden + golden)[0])
+
+
+def randoms_of_boats(seed: int, boats: np.ndarray) -> np.ndarray:
+    """Randoms r of the given boat numbers (any order, repeats allowed), shape (len(boats), 2, 2, 16)."""
+    key = np.uint64(seed_key(seed))
+    golden = np.uint64(GOLDEN_GAMMA)
+    boats = np.asarray(boats, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        # the SplitMix64 stream of this seed, at position (boat * 32 + hash)
+        z = boats[:, None] * np.uint64(HASHES_PER_BOAT) + np.arange(HASHES_PER_BOAT, dtype=np.uint64)
+        z += np.uint64(1)
+        z *= golden
+        z += key
+    bits = _splitmix64(z.ravel()).view(np.uint32)
+    # each 32-bit word k -> (k + 1) / 2^32, uniform on (0, 1]
+    u = bits.astype(np.float64)
+    u += 1.0
+    u *= 1.0 / 4294967296.0
+    return u.reshape(boats.size, *RANDOMS_SHAPE)
+
+
 def draw_randoms(seed: int, n_boats: int, first_boat: int = 0) -> np.ndarray:
     """Randoms r for boats ``first_boat .. first_boat + n_boats - 1``.
 
     A counter-based generator: each value is SplitMix64 of (seed, boat index, slot), so
     boat i's wind depends only on (seed, i), never on how many boats are drawn, and a
     million boats take a fraction of a second. Values are uniform on (0, 1] (D9: never 0,
-    because the phase divides by r1).
+    because the phase divides by r1). The Taichi kernel evaluates the same function itself
+    (``taichi_engine``), so an ensemble drawn from a seed stores no randoms.
 
     Returns
     -------
     ndarray, shape (n_boats, 2, 2, 16), float64
     """
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not (0 <= seed < 2**63):
-        raise ParameterError("seed", seed, "an integer in [0, 2**63)")
+    seed_key(seed)  # validates the seed
     if isinstance(n_boats, bool) or not isinstance(n_boats, (int, np.integer)) or n_boats < 0:
         raise ParameterError("boats", n_boats, "a non-negative integer")
-    pairs = 2 * N_TERMS  # one 64-bit hash gives two 32-bit uniforms
-    golden = np.uint64(0x9E3779B97F4A7C15)
-    with np.errstate(over="ignore"):
-        key = _splitmix64(np.array([seed], dtype=np.uint64) * golden + golden)[0]
-        # the SplitMix64 stream of this seed, at position (boat * 32 + pair)
-        z = np.arange(first_boat * pairs, (first_boat + n_boats) * pairs, dtype=np.uint64)
-        z += np.uint64(1)
-        z *= golden
-        z += key
-    bits = _splitmix64(z).view(np.uint32)
-    # each 32-bit word k -> (k + 1) / 2^32, uniform on (0, 1]
-    u = bits.astype(np.float64)
-    u += 1.0
-    u *= 1.0 / 4294967296.0
-    return u.reshape(n_boats, *RANDOMS_SHAPE)
+    return randoms_of_boats(seed, np.arange(first_boat, first_boat + n_boats, dtype=np.uint64))
 
 
 def check_randoms(randoms, n_boats: int | None = None) -> np.ndarray:
@@ -98,10 +125,9 @@ def frequencies_and_phases(randoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
     ``randoms`` (..., 2, 2, 16) -> two arrays (..., 2, 16) indexed [function, k-1].
     """
-    k = np.arange(1, N_TERMS + 1, dtype=np.float64)
     r1 = randoms[..., 0, :]
     r2 = randoms[..., 1, :]
-    return r1 / (4.0 * 1.15**k), 2.0 * np.pi * r2 / r1
+    return r1 / FREQUENCY_DIVISORS, 2.0 * np.pi * r2 / r1
 
 
 def softplus(u):
