@@ -17,3 +17,8 @@ class ParameterError(ValueError):
 
 class ArchUnavailableError(RuntimeError):
     """The requested Taichi backend is not present on this machine."""
+
+
+class ClusterError(RuntimeError):
+    """A Dask cluster cannot be used: its scheduler cannot be reached, no worker joined, or a
+    worker runs another taichi-sail, taichi or Python. The message names what and where."""

@@ -37,6 +37,10 @@ class EnsembleResult:
     simulated_time: float = 0.0
     wall_seconds: float = 0.0
     boat_steps: int = 0
+    first_boat: int = 0
+    """Index of this result's first boat in the whole ensemble (a chunk's start; 0 for a whole run)."""
+    worker: dict | None = None
+    """Where a chunk ran ({'address', 'pid', 'taichi_inits'}), None in the client's own process."""
 
     @property
     def n_boats(self) -> int:
@@ -64,7 +68,7 @@ class EnsembleResult:
         """Rows of boats.csv."""
         for i in range(self.n_boats):
             at = self.arrival_time[i]
-            yield [i, STATUS_NAMES[int(self.status[i])], "" if not np.isfinite(at) else f"{at:.2f}",
+            yield [self.first_boat + i, STATUS_NAMES[int(self.status[i])], "" if not np.isfinite(at) else f"{at:.2f}",
                    f"{self.distance_to_target[i]:.3f}", f"{self.path_length[i]:.3f}", int(self.tacks[i]),
                    int(self.gybes[i]), f"{self.max_heel[i]:.5f}"]
 

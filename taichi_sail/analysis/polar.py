@@ -259,10 +259,12 @@ by luck (at 120 s with a 60 s window they set the 8 m/s beat angle to 50 deg).""
 
 
 def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: AutopilotSettings | None = None,
-                     dt: float = DEFAULT_DT, use_disk: bool = True) -> list[PolarAngles]:
+                     dt: float = DEFAULT_DT, use_disk: bool = True, compute=None) -> list[PolarAngles]:
     """The autopilot's angles for each design, computed once per design and cached
     (in memory and under ``$TAICHI_SAIL_CACHE`` or ``~/.cache/taichi-sail/polar``).
-    Designs not cached are computed together in one ensemble launch."""
+    Designs not cached are computed together in one ensemble launch, or by
+    ``compute(designs) -> [PolarAngles]`` where given (on a cluster: one design per task, the same
+    numbers, since every boat of the launch is independent); only this process writes the cache."""
     settings = settings or AutopilotSettings()
     keys = [_cache_key(d, settings, dt) for d in designs]
     missing = []
@@ -278,14 +280,18 @@ def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: Autop
                 pass
         if d not in missing:
             missing.append(d)
-    if missing:
+    if missing and compute is not None:
+        computed = list(compute(missing))
+    elif missing:
         polar = compute_polar(missing, make_engine, dt=dt, settings=settings, **AUTOPILOT_POLAR_GRID)
         angles = [polar.autopilot_angles(i) for i in range(len(missing))]
         cycles = calibrate_pinch_cycle(missing, angles, make_engine, settings=settings, dt=dt)
+        computed = [dataclasses.replace(a, pinch_cycle=cycle) for a, cycle in zip(angles, cycles)]
+    if missing:
         key_of = dict(zip(designs, keys))
-        for d, a, cycle in zip(missing, angles, cycles):
+        for d, a in zip(missing, computed):
             k = key_of[d]
-            _memory[k] = dataclasses.replace(a, pinch_cycle=cycle)
+            _memory[k] = a
             if use_disk:
                 try:
                     _cache_dir().mkdir(parents=True, exist_ok=True)

@@ -9,7 +9,7 @@ import argparse
 import math
 import sys
 
-from taichi_sail.errors import ArchUnavailableError, ParameterError
+from taichi_sail.errors import ArchUnavailableError, ClusterError, ParameterError
 from taichi_sail.model.params import BoatParams, WindParams, check_target
 
 BOAT_OPTIONS = {
@@ -129,7 +129,7 @@ def run_command(func, args) -> int:
     """Run a subcommand, turning the project's input errors into exit status 2."""
     try:
         rc = func(args)
-    except (ParameterError, UsageError, ArchUnavailableError) as exc:
+    except (ParameterError, UsageError, ArchUnavailableError, ClusterError) as exc:
         return fail(str(exc))
     except BrokenPipeError:
         return 0

@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from taichi_sail import __version__
+from taichi_sail.analysis.chunks import DEFAULT_CHUNK_BOATS
+from taichi_sail.analysis.distributed import CONNECT_TIMEOUT_S
 from taichi_sail.cli.common import (
     BOAT_OPTIONS,
     UsageError,
@@ -58,7 +60,13 @@ def register(sub) -> None:
                    help="design sweep over a boat parameter (repeatable; grid of all combinations); "
                         "--boats winds per design point")
     r.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    r.add_argument("--progress-every", type=number, default=0.5, metavar="SECONDS",
+                   help="wall seconds between progress reports (default 0.5)")
+    r.add_argument("--boats-format", choices=("csv", "parquet"), default="csv",
+                   help="per-boat results: boats.csv, or a Parquet dataset boats/ with one file per chunk "
+                        "(pyarrow; default csv)")
     add_engine_options(p)
+    add_cluster_options(p, chunks=True)
     p.add_argument("--out", default="runs/ensemble", help="output directory (default runs/ensemble)")
     p.set_defaults(func=run_ensemble_command)
 
@@ -72,8 +80,42 @@ def register(sub) -> None:
     q.add_argument("--dt", type=number, default=DEFAULT_DT, help=f"RK4 step, s (default {DEFAULT_DT})")
     q.add_argument("--both-tacks", action="store_true", help="also run negative angles and report symmetry")
     add_engine_options(q)
+    add_cluster_options(q, chunks=False)
     q.add_argument("--out", default="runs/polar", help="output directory (default runs/polar)")
     q.set_defaults(func=run_polar_command)
+
+
+def add_cluster_options(parser, chunks: bool) -> None:
+    g = parser.add_argument_group("cluster (docs/scale.md)")
+    g.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run on the Dask cluster of this scheduler, e.g. tcp://10.0.0.5:8786")
+    g.add_argument("--local-workers", type=integer, default=None, metavar="N",
+                   help="run on a local Dask cluster of N worker processes")
+    g.add_argument("--connect-timeout", type=number, default=CONNECT_TIMEOUT_S, metavar="SECONDS",
+                   help=f"give up on an unreachable scheduler after this long (default {CONNECT_TIMEOUT_S:g})")
+    if chunks:
+        g.add_argument("--chunk-boats", type=integer, default=None, metavar="N",
+                       help=f"boats per chunk (default {DEFAULT_CHUNK_BOATS:,}); without a cluster the chunks run "
+                            "one after the other in this process")
+        g.add_argument("--resume", action="store_true",
+                       help="keep the chunks a killed run had finished (stored under --out) instead of running "
+                            "them again")
+
+
+def cluster_from_args(args):
+    """A ``Cluster`` for --scheduler / --local-workers (not yet connected), or None."""
+    from taichi_sail.analysis.distributed import Cluster
+
+    if args.scheduler is not None and args.local_workers is not None:
+        raise UsageError("--scheduler and --local-workers: give one of them, not both")
+    if args.local_workers is not None and not 1 <= args.local_workers <= 256:
+        raise ParameterError("--local-workers", args.local_workers, "an integer in [1, 256]")
+    timeout = check_real("--connect-timeout", args.connect_timeout, 0.1, 3600.0)
+    if args.scheduler is None and args.local_workers is None:
+        return None
+    if args.engine == "numpy" and args.precision != "f64":
+        raise UsageError("--precision f32 applies to the Taichi engine only; the NumPy engine is f64")
+    return Cluster(scheduler=args.scheduler, local_workers=args.local_workers, connect_timeout=timeout)
 
 
 def parse_sweep(text: str) -> tuple[str, np.ndarray]:
@@ -128,6 +170,8 @@ class Staging:
     def commit(self, last: str) -> None:
         for f in sorted(self.tmp.iterdir()):
             if f.name != last:
+                if f.is_dir() and (self.out / f.name).is_dir():
+                    shutil.rmtree(self.out / f.name)  # a folder (the Parquet dataset) replaces the old one
                 os.replace(f, self.out / f.name)
         os.replace(self.tmp / last, self.out / last)
         self.tmp.rmdir()
@@ -169,6 +213,29 @@ def progress_bar(enabled: bool, duration: float):
     return report
 
 
+def chunk_progress_bar(enabled: bool, n_boats: int, n_chunks: int):
+    """``report(merge, computed_boat_steps, elapsed_s)``: boats and chunks done, throughput of the chunks
+    computed in this run (not of those read back with --resume)."""
+    if not enabled:
+        return None
+    tty = sys.stderr.isatty()
+    state = {"last": 0.0}
+
+    def report(merge, boat_steps, elapsed):
+        frac = merge.boats_done / n_boats
+        bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
+        line = (f"[{bar}] boats {merge.boats_done:,}/{n_boats:,}  chunks {merge.chunks_done}/{n_chunks}  "
+                f"arrived {100 * merge.arrived / max(merge.boats_done, 1):5.1f}%  "
+                f"{boat_steps / max(elapsed, 1e-9) / 1e6:6.2f} M boat-steps/s")
+        if tty:
+            print("\r" + line, end="", file=sys.stderr, flush=True)
+        elif time.time() - state["last"] > 5 or merge.chunks_done == n_chunks:
+            print(line, file=sys.stderr, flush=True)
+            state["last"] = time.time()
+
+    return report
+
+
 def versions() -> dict:
     import numpy
 
@@ -183,7 +250,7 @@ def versions() -> dict:
 
 
 def run_ensemble_command(args) -> int:
-    from taichi_sail.analysis.ensemble import BOATS_CSV_HEADER, build_setup, run_ensemble
+    from taichi_sail.analysis.ensemble import build_setup, run_ensemble
     from taichi_sail.analysis.sweep import sweep_designs
 
     boat = boat_from_args(args)
@@ -195,13 +262,27 @@ def run_ensemble_command(args) -> int:
         raise ParameterError("--boats", args.boats, "an integer in [1, 10000000]")
     if args.tracks < 0:
         raise ParameterError("--tracks", args.tracks, "a non-negative integer")
+    check_real("--progress-every", args.progress_every, 0.0, 3600.0)
+    if args.chunk_boats is not None and not 1 <= args.chunk_boats <= 10**8:
+        raise ParameterError("--chunk-boats", args.chunk_boats, "an integer in [1, 100000000]")
+    if args.boats_format == "parquet":
+        try:
+            import pyarrow.parquet  # noqa: F401
+        except ImportError:
+            raise UsageError("--boats-format parquet needs pyarrow: pip install pyarrow") from None
     sweeps = [parse_sweep(s) for s in args.sweep]
+    designs = sweep_designs(boat, sweeps) if sweeps else [boat]
+    cluster = cluster_from_args(args)
+    inputs = {"boat": boat.as_dict(), "wind": wind.as_dict(), "target": list(target), "duration": duration,
+              "dt": args.dt, "arrival_radius": radius, "boats": args.boats, "engine": args.engine,
+              "arch": args.arch, "precision": args.precision, "sweep": args.sweep}
+    if cluster is not None or args.chunk_boats is not None or args.resume:
+        return _run_in_chunks(args, designs, sweeps, wind, target, duration, radius, inputs, cluster)
     if sweeps:
-        designs = sweep_designs(boat, sweeps)
         setup = build_setup(args.boats, designs, wind, args.seed, dt=args.dt, realizations=args.boats)
     else:
-        designs = [boat]
         setup = build_setup(args.boats, boat, wind, args.seed, dt=args.dt)
+    inputs["dt"] = setup.dt
     make_engine = engine_factory(args)
     with Staging(args.out) as staging:
         wall0 = time.perf_counter()
@@ -211,37 +292,149 @@ def run_ensemble_command(args) -> int:
         if not args.no_progress and sys.stderr.isatty():
             print(file=sys.stderr)
         wall = time.perf_counter() - wall0
-        inputs = {"boat": boat.as_dict(), "wind": wind.as_dict(), "target": list(target), "duration": duration,
-                  "dt": setup.dt, "arrival_radius": radius, "boats": args.boats, "engine": args.engine,
-                  "arch": args.arch, "precision": args.precision, "sweep": args.sweep}
-        wind_from = _mean_wind_from(setup)
-        if sweeps:
-            _write_sweep(staging, result, designs, sweeps, args.boats, inputs, wall)
-            summary = _summary(result, inputs, args.seed, wall)
-            summary["design_points"] = len(designs)
-        else:
-            with open(staging.path("boats.csv"), "w", newline="") as fh:
-                wr = csv.writer(fh)
-                wr.writerow(BOATS_CSV_HEADER)
-                wr.writerows(result.boat_rows())
-            if result.tracks:
-                np.savez_compressed(staging.path("tracks.npz"), **result.tracks)
-            from taichi_sail.render.plots import arrival_hist_png, tracks_png
+        if args.boats_format == "parquet":
+            from taichi_sail.analysis.chunks import split_result, write_parquet_part
 
-            tracks_png(staging.path("tracks.png"), result.tracks, target, wind_from, radius,
-                       f"{args.boats} boats, wind {wind.mean:g}/{wind.std:g}/{wind.dir_std:g}")
-            arrival_hist_png(staging.path("arrival_hist.png"), result.arrival_time, args.boats, "arrival time")
-            summary = _summary(result, inputs, args.seed, wall)
+            for k, part in enumerate(split_result(result, args.chunk_boats or DEFAULT_CHUNK_BOATS)):
+                write_parquet_part(staging.path("boats"), k, part)
+        summary = _write_outputs(staging, args, result, designs, sweeps, wind, target, radius, inputs, wall,
+                                 setup.subset(0, 1), None if args.boats_format == "parquet" else result.boat_rows())
         staging.commit_json("summary.json", summary)
     print(_table(summary, args.out))
     return 0
 
 
+def _write_outputs(staging, args, result, designs, sweeps, wind, target, radius, inputs, wall, first_boat,
+                   rows) -> dict:
+    """sweep.csv and sweep.png, or boats.csv (``rows``, unless None), tracks.npz, tracks.png and
+    arrival_hist.png; returns the summary."""
+    from taichi_sail.analysis.ensemble import BOATS_CSV_HEADER
+
+    if sweeps:
+        _write_sweep(staging, result, designs, sweeps, args.boats, inputs, wall)
+        summary = _summary(result, inputs, args.seed, wall)
+        summary["design_points"] = len(designs)
+        return summary
+    if rows is not None:
+        with open(staging.path("boats.csv"), "w", newline="") as fh:
+            wr = csv.writer(fh)
+            wr.writerow(BOATS_CSV_HEADER)
+            wr.writerows(rows)
+    if result.tracks:
+        np.savez_compressed(staging.path("tracks.npz"), **result.tracks)
+    from taichi_sail.render.plots import arrival_hist_png, tracks_png
+
+    tracks_png(staging.path("tracks.png"), result.tracks, target, _mean_wind_from(first_boat), radius,
+               f"{args.boats} boats, wind {wind.mean:g}/{wind.std:g}/{wind.dir_std:g}")
+    arrival_hist_png(staging.path("arrival_hist.png"), result.arrival_time, args.boats, "arrival time")
+    return _summary(result, inputs, args.seed, wall)
+
+
+def _run_in_chunks(args, designs, sweeps, wind, target, duration, radius, inputs, cluster) -> int:
+    """The ensemble (or sweep) in chunks of boats: on the cluster, or one after the other here."""
+    import contextlib
+
+    from taichi_sail.analysis.chunks import (
+        ChunkMerge,
+        ChunkStore,
+        EnsemblePlan,
+        iter_store_rows,
+        run_chunk,
+        store_folder,
+        write_parquet_part,
+    )
+    from taichi_sail.analysis.polar import autopilot_angles
+    from taichi_sail.control.settings import AutopilotSettings
+    from taichi_sail.model.params import check_real as _check
+
+    settings = AutopilotSettings()
+    dt = _check("dt", args.dt, 1e-5, 1.0)
+    inputs["dt"] = dt
+    chunk_boats = args.chunk_boats or DEFAULT_CHUNK_BOATS
+    t_start = time.perf_counter()
+    with cluster if cluster is not None else contextlib.nullcontext():
+        make_engine = None if cluster is not None else engine_factory(args)
+        if cluster is not None:
+            def compute(missing):
+                return cluster.compute_angles(missing, settings, dt, args.engine, args.arch, args.precision)
+
+            angles = autopilot_angles(designs, None, settings=settings, dt=dt, compute=compute)
+        else:
+            angles = autopilot_angles(designs, lambda s: make_engine(s, settings), settings=settings, dt=dt)
+        plan = EnsemblePlan(designs=tuple(designs), realizations=args.boats, wind=wind, seed=args.seed, dt=dt,
+                            target=tuple(target), duration=duration, arrival_radius=radius, angles=tuple(angles),
+                            settings=settings, n_tracks=0 if sweeps else args.tracks, engine=args.engine,
+                            arch=args.arch, precision=args.precision)
+        with Staging(args.out) as staging:
+            store = ChunkStore(store_folder(staging.out, plan.key(chunk_boats, __version__)))
+            ranges = plan.ranges(chunk_boats)
+            merge = ChunkMerge(plan, len(ranges))
+            todo = []
+            for a, b in ranges:
+                done = store.load(a, b) if args.resume else None
+                if done is None:
+                    todo.append((a, b))
+                else:
+                    merge.add(done)
+            resumed = len(ranges) - len(todo)
+            report = chunk_progress_bar(not args.no_progress, plan.n_boats, len(ranges))
+            computed = {"boat_steps": 0, "first_s": None}
+            wall0 = time.perf_counter()
+
+            def on_result(result):
+                store.save(result)
+                merge.add(result)
+                computed["boat_steps"] += int(result.boat_steps)
+                if computed["first_s"] is None:
+                    computed["first_s"] = time.perf_counter() - t_start
+                if report is not None:
+                    report(merge, computed["boat_steps"], time.perf_counter() - wall0)
+
+            if cluster is not None:
+                n_workers = cluster.n_workers
+                cluster.run_chunks(plan, todo, on_result)
+            else:
+                n_workers = 1
+                for a, b in todo:
+                    on_result(run_chunk(plan, a, b, make_engine))
+            if report is not None and sys.stderr.isatty():
+                print(file=sys.stderr)
+            wall = time.perf_counter() - wall0
+            result = merge.result(wall)
+            if args.boats_format == "parquet" and not sweeps:
+                for k, (a, b) in enumerate(ranges):
+                    write_parquet_part(staging.path("boats"), k, store.load(a, b))
+            rows = None if args.boats_format == "parquet" else iter_store_rows(store, ranges)
+            summary = _write_outputs(staging, args, result, designs, sweeps, wind, target, radius, inputs, wall,
+                                     plan.setup(0, 1), rows)
+            summary["boat_steps_per_s"] = computed["boat_steps"] / max(wall, 1e-9)
+            summary["chunks"] = {"boats_per_chunk": chunk_boats, "count": len(ranges), "resumed": resumed,
+                                 "computed": len(todo), "workers": n_workers,
+                                 "cluster": args.scheduler or (f"local, {args.local_workers} workers"
+                                                               if args.local_workers else "this process"),
+                                 "seconds_to_first_chunk": computed["first_s"],
+                                 "chunk_wall_seconds": _spread(merge.chunk_walls),
+                                 "per_worker": merge.workers}
+            staging.commit_json("summary.json", summary)
+        store.remove()
+    print(_table(summary, args.out))
+    return 0
+
+
+def _spread(values) -> dict | None:
+    if not values:
+        return None
+    v = np.asarray(values)
+    return {"min": float(v.min()), "median": float(np.median(v)), "max": float(v.max()), "sum": float(v.sum())}
+
+
 def _mean_wind_from(setup) -> float:
+    """Where boat 0's wind comes from on average over 600 s, rad (``setup``: an ensemble of that boat)."""
     from taichi_sail.model.wind import wind_velocity
 
     t = np.linspace(0.0, 600.0, 61)
-    w = np.array([wind_velocity(tt, setup.omega[:1], setup.phase[:1], setup.wind[:1, 0], setup.wind[:1, 1],
+    omega, phase = setup.frequencies_and_phases(0, 1)
+    w = np.array([wind_velocity(tt, omega, phase, setup.wind[:1, 0], setup.wind[:1, 1],
                                 setup.wind[:1, 2])[0] for tt in t]).mean(axis=0)
     return math.atan2(-w[1], -w[0])
 
@@ -313,11 +506,17 @@ def run_polar_command(args) -> int:
         check_real("--wind-speeds", v, 4.0, 12.0)
     duration = check_real("--duration", args.duration, 1.0, 3600.0)
     measure = check_real("--measure", args.measure, 0.5, duration)
-    make_engine = engine_factory(args)
-    with Staging(args.out) as staging:
+    import contextlib
+
+    cluster = cluster_from_args(args)
+    with cluster if cluster is not None else contextlib.nullcontext(), Staging(args.out) as staging:
         t0 = time.perf_counter()
-        polar = compute_polar([boat], lambda s: make_engine(s), wind_speeds=speeds, duration=duration,
-                              measure=measure, dt=args.dt, signed=args.both_tacks)
+        kwargs = {"duration": duration, "measure": measure, "dt": args.dt, "signed": args.both_tacks}
+        if cluster is not None:  # one task per wind speed: every boat of the launch is independent
+            polar = cluster.compute_polar(boat, speeds, kwargs, args.engine, args.arch, args.precision)
+        else:
+            make_engine = engine_factory(args)
+            polar = compute_polar([boat], lambda s: make_engine(s), wind_speeds=speeds, **kwargs)
         wall = time.perf_counter() - t0
         twa_deg = np.degrees(polar.twa)
         pos = twa_deg >= -1e-9
