@@ -1,5 +1,9 @@
-"""Shared fixtures: Taichi on the CPU in f64 (the suite never needs a GPU)."""
+"""Shared fixtures: Taichi on the CPU in f64 (the suite never needs a GPU).
 
+``TAICHI_SAIL_TEST_ARCH=cuda`` runs the Taichi tests on a GPU instead (tools/gpu_check.py does).
+"""
+
+import os
 from pathlib import Path
 
 import numpy as np
@@ -14,12 +18,16 @@ def data_dir() -> Path:
     return DATA
 
 
+TEST_ARCH = os.environ.get("TAICHI_SAIL_TEST_ARCH", "cpu")
+"""The Taichi backend of the tests (cpu unless the environment says otherwise)."""
+
+
 @pytest.fixture(scope="session")
 def ti_cpu():
-    """Taichi initialised once for the session: CPU, f64."""
+    """Taichi initialised once for the session: f64 on TEST_ARCH (the CPU unless asked otherwise)."""
     from taichi_sail.engines import runtime
 
-    return runtime.init("cpu", "f64")
+    return runtime.init(TEST_ARCH, "f64")
 
 
 @pytest.fixture(scope="session")

@@ -29,7 +29,10 @@ def test_bench_quick_writes_json_and_prints_a_table(tmp_path, capsys):
     assert compile_row["precision"] == "f64" and compile_row["compile_s"] > 0
     mem = data["memory"]
     assert mem["n_boats"] == 5000 and mem["rss_growth_bytes"] > 0
-    assert mem["setup_array_bytes"] >= 5000 * (2 * 2 * 16 + 3) * 8  # omega, phase, wind parameters at least
+    # per boat: the wind parameters and the design index; no randoms (the kernel draws them)
+    assert 5000 * (3 * 8 + 4) <= mem["setup_array_bytes"] <= 5000 * (3 * 8 + 4) + 1000
+    assert mem["bytes_per_boat"] == pytest.approx(mem["peak_growth_bytes"] / 5000)
+    assert 200 <= mem["engine_bytes_per_boat"] <= 300 and "bytes per boat" in printed
     assert "Taichi boat-steps/s" in printed and "NumPy boat-steps/s" in printed
     assert "first launch" in printed and "Host memory, 5,000 boats f64" in printed
     assert f"wrote {out / 'bench.json'}" in printed

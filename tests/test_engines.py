@@ -70,7 +70,7 @@ F32_SCRIPT = textwrap.dedent("""
     from taichi_sail.engines import runtime
     from taichi_sail.engines.numpy_engine import NumpyEnsemble
     from taichi_sail.engines.taichi_engine import TaichiEnsemble
-    runtime.init("cpu", "f32")
+    runtime.init({arch!r}, "f32")
     setup, rudder, sail = mixed_setup(12)
     ti_ens, np_ens = TaichiEnsemble(setup), NumpyEnsemble(setup)
     for e in (ti_ens, np_ens):
@@ -81,7 +81,7 @@ F32_SCRIPT = textwrap.dedent("""
                position_error=float(np.abs(a[:, :2] - b[:, :2]).max()),
                status=ti_ens.get("status").tolist())
     # a new runtime (f64) invalidates the f32 ensemble: it refuses to be used
-    runtime.init("cpu", "f64")
+    runtime.init({arch!r}, "f64")
     try:
         ti_ens.get("x")
         out["stale"] = "usable"
@@ -96,7 +96,9 @@ def test_taichi_f32_within_its_documented_bound(tmp_path):
     """f32 needs a fresh Taichi runtime, so it runs in its own process."""
     from pathlib import Path
 
-    code = F32_SCRIPT.format(tests=str(Path(__file__).parent))
+    from conftest import TEST_ARCH
+
+    code = F32_SCRIPT.format(tests=str(Path(__file__).parent), arch=TEST_ARCH)
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-3000:]
     out = json.loads(proc.stdout.strip().splitlines()[-1])

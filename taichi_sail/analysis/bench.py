@@ -13,9 +13,10 @@ Method, per engine, precision and ensemble size N:
 - each of ``--repeats`` repeats times one ``advance(K)`` followed by ``ti.sync()``; the median
   gives boat-steps/s = N K / median seconds.
 
-The host-memory line builds a 1,000,000-boat f64 Taichi ensemble (set-up, randoms and engine
-arrays) and advances it one step, and reports the growth of the resident set over the process
-after initialisation and compilation, and the peak.
+The host-memory line builds a 1,000,000-boat f64 Taichi ensemble (set-up and engine arrays; the
+kernel draws the randoms itself) and advances it one step, and reports the growth of the resident
+set over the process after initialisation and compilation, and the peak, also per boat; beside
+them the engine's own per-boat arrays (``TaichiEnsemble.bytes_per_boat``).
 """
 
 from __future__ import annotations
@@ -36,8 +37,8 @@ DEFAULT_SIZES = (1_000, 10_000, 100_000)
 MEMORY_BOATS = 1_000_000
 TAICHI_MIN_STEPS = 128
 """Fewest steps per timed Taichi launch (two wind resync periods)."""
-MEMORY_LIMIT_BYTES = 2 * 1024**3
-"""Goal: one million f64 boats fit in under 2 GB of host memory."""
+MEMORY_LIMIT_BYTES = 1024**3
+"""Goal: one million f64 boats fit in under 1 GiB of host memory."""
 
 
 def machine_info() -> dict:
@@ -138,7 +139,9 @@ def format_table(result: dict) -> str:
         verdict = "under" if growth < MEMORY_LIMIT_BYTES else "OVER"
         peak = "?" if mem["peak_growth_bytes"] is None else f"{mem['peak_growth_bytes'] / 2**20:,.0f}"
         lines.append(f"Host memory, {mem['n_boats']:,} boats f64: resident growth "
-                     f"{mem['rss_growth_bytes'] / 2**20:,.0f} MiB, peak growth {peak} MiB ({verdict} 2 GiB); "
+                     f"{mem['rss_growth_bytes'] / 2**20:,.0f} MiB, peak growth {peak} MiB ({verdict} 1 GiB), "
+                     f"{mem.get('bytes_per_boat', growth / mem['n_boats']):,.0f} bytes per boat "
+                     f"(engine arrays {mem.get('engine_bytes_per_boat', 0):,.0f}); "
                      f"randoms drawn in {mem['draw_randoms_s']:.2f} s, set-up built in {mem['setup_s']:.2f} s")
     return "\n".join(lines)
 
@@ -223,7 +226,8 @@ def autopilot_rows(make, spec: dict, label: dict) -> list[dict]:
         ens.set_autopilot(True, -700.0, -700.0)
         return ens
 
-    sizes = [n for n in AUTOPILOT_SIZES if n <= max(spec["sizes"])] or [max(spec["sizes"])]
+    sizes = spec.get("autopilot_sizes") or [n for n in AUTOPILOT_SIZES if n <= max(spec["sizes"])] or [
+        max(spec["sizes"])]
     return [measure(make_sailing, n, spec["repeats"], spec["seconds"], {**label, "engine": "taichi+autopilot"},
                     min_steps=TAICHI_MIN_STEPS) for n in sizes]
 
@@ -285,10 +289,12 @@ def _memory_worker(spec: dict) -> dict:
     _time_advance(ens, 1)
     rss = _proc_status_bytes("VmRSS")
     peak = _proc_status_bytes("VmHWM")
+    growth = (peak - base) if peak_reset else rss - base
     return {"n_boats": n, "precision": "f64", "base_rss_bytes": base, "rss_growth_bytes": rss - base,
             "peak_growth_bytes": (peak - base) if peak_reset else None, "peak_reset": peak_reset,
+            "bytes_per_boat": growth / n, "engine_bytes_per_boat": ens.bytes_per_boat(),
             "draw_randoms_s": draw_s, "setup_s": setup_s,
-            "setup_array_bytes": int(sum(a.nbytes for a in (setup.boats, setup.wind, setup.omega, setup.phase)))}
+            "setup_array_bytes": int(sum(a.nbytes for a in (setup.design_table, setup.design_index, setup.wind)))}
 
 
 WORKERS = {"taichi": _taichi_worker, "numpy": _numpy_worker, "memory": _memory_worker}

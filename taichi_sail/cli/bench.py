@@ -26,6 +26,8 @@ def register(sub) -> None:
     p.add_argument("--fallback-to-cpu", action="store_true", help="use the CPU when --arch is absent")
     p.add_argument("--sizes", type=sizes_type, default=DEFAULT_SIZES,
                    help="comma-separated ensemble sizes (default 1000,10000,100000)")
+    p.add_argument("--autopilot-sizes", type=sizes_type, default=None,
+                   help="ensemble sizes of the autopilot rows (default 10000,100000, those not above --sizes)")
     p.add_argument("--precisions", type=precisions_type, default=("f64", "f32"),
                    help="comma-separated Taichi precisions (default f64,f32)")
     p.add_argument("--repeats", type=integer, default=5, help="timed repeats per measurement; median (default 5)")
@@ -77,6 +79,8 @@ def run(args) -> int:
 
     common = {"sizes": list(args.sizes), "repeats": args.repeats, "seconds": args.seconds,
               "warm_cache": args.warm_cache}
+    if args.autopilot_sizes:
+        common["autopilot_sizes"] = list(args.autopilot_sizes)
     rows, compile_rows, errors = [], [], []
 
     def attempt(spec):

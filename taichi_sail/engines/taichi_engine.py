@@ -648,6 +648,16 @@ class TaichiEnsemble(Ensemble):
         self._gathered: dict = {}
         self._upload_autopilot_tables()
 
+    def bytes_per_boat(self) -> float:
+        """Engine memory that grows with N, bytes per boat: the per-boat arrays (the design table,
+        settings and polar table are per design)."""
+        itemsize = np.dtype(self.real).itemsize
+        per_boat = len(FLOAT_QUANTITIES) * itemsize + len(INT_QUANTITIES) * 4 + 4  # + the design index
+        per_boat += 3 * itemsize  # wind parameters
+        if self._wind_source[0] == 0 and self.setup.randoms.shape[0] == self.n_boats:
+            per_boat += 2 * 2 * N_TERMS * itemsize  # explicit omega and phase
+        return float(per_boat)
+
     def _upload(self, value: np.ndarray):
         import taichi as ti
 
