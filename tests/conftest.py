@@ -33,3 +33,10 @@ def ti_cpu():
 @pytest.fixture(scope="session")
 def reference_randoms() -> np.ndarray:
     return np.load(DATA / "reference-randoms.npy")
+
+
+@pytest.fixture(scope="session")
+def polar_cache(tmp_path_factory) -> Path:
+    """A polar cache (TAICHI_SAIL_CACHE) shared by the tests that start commands: each design's
+    autopilot polar is computed once per test session."""
+    return tmp_path_factory.mktemp("polar_cache")

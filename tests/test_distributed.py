@@ -85,10 +85,10 @@ class DaskCluster:
 
 
 @pytest.fixture(scope="module")
-def caches(tmp_path_factory):
-    """Two polar caches: the single-process runs compute the autopilot angles here, the cluster runs on the
-    cluster (so the cluster's angles are compared too)."""
-    return tmp_path_factory.mktemp("cache_local"), tmp_path_factory.mktemp("cache_cluster")
+def caches(polar_cache, tmp_path_factory):
+    """Two polar caches: the single-process runs compute the autopilot angles in the session's, the cluster
+    runs on the cluster into their own (so the cluster's angles are compared too)."""
+    return polar_cache, tmp_path_factory.mktemp("cache_cluster")
 
 
 @pytest.fixture(scope="module")

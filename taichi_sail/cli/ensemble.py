@@ -91,6 +91,8 @@ def add_cluster_options(parser, chunks: bool) -> None:
                    help="run on the Dask cluster of this scheduler, e.g. tcp://10.0.0.5:8786")
     g.add_argument("--local-workers", type=integer, default=None, metavar="N",
                    help="run on a local Dask cluster of N worker processes")
+    g.add_argument("--threads-per-worker", type=integer, default=None, metavar="N",
+                   help="CPU threads of each local worker (default: the cores shared out among them)")
     g.add_argument("--connect-timeout", type=number, default=CONNECT_TIMEOUT_S, metavar="SECONDS",
                    help=f"give up on an unreachable scheduler after this long (default {CONNECT_TIMEOUT_S:g})")
     if chunks:
@@ -110,12 +112,15 @@ def cluster_from_args(args):
         raise UsageError("--scheduler and --local-workers: give one of them, not both")
     if args.local_workers is not None and not 1 <= args.local_workers <= 256:
         raise ParameterError("--local-workers", args.local_workers, "an integer in [1, 256]")
+    if args.threads_per_worker is not None and not 1 <= args.threads_per_worker <= 1024:
+        raise ParameterError("--threads-per-worker", args.threads_per_worker, "an integer in [1, 1024]")
     timeout = check_real("--connect-timeout", args.connect_timeout, 0.1, 3600.0)
     if args.scheduler is None and args.local_workers is None:
         return None
     if args.engine == "numpy" and args.precision != "f64":
         raise UsageError("--precision f32 applies to the Taichi engine only; the NumPy engine is f64")
-    return Cluster(scheduler=args.scheduler, local_workers=args.local_workers, connect_timeout=timeout)
+    return Cluster(scheduler=args.scheduler, local_workers=args.local_workers,
+                   threads_per_worker=args.threads_per_worker, connect_timeout=timeout)
 
 
 def parse_sweep(text: str) -> tuple[str, np.ndarray]:
