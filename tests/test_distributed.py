@@ -264,6 +264,8 @@ def test_a_worker_with_another_version_is_refused(tmp_path, caches):
 
 
 def test_local_workers_equal_the_single_process_run(reference, caches, tmp_path):
-    r = run(ENSEMBLE + ["--local-workers", "2", "--chunk-boats", "16", "--out", str(tmp_path)], base_env(caches[1]))
+    args = [a for a in ENSEMBLE if a != "--no-progress"]
+    r = run(args + ["--local-workers", "2", "--chunk-boats", "16", "--out", str(tmp_path)], base_env(caches[1]))
     assert r.returncode == 0, r.stderr
     assert_same_ensemble(reference / "ensemble", tmp_path)
+    assert "boats 48/48  chunks 3/3" in r.stderr and "M boat-steps/s" in r.stderr  # the progress bar

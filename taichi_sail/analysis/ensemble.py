@@ -80,13 +80,13 @@ BOATS_CSV_HEADER = ["boat", "status", "arrival_time", "distance_to_target", "pat
 def run_ensemble(setup: EnsembleSetup, target: tuple[float, float], make_engine: Callable,
                  duration: float = 1800.0, arrival_radius: float = 10.0, n_tracks: int = 0,
                  track_dt: float = 1.0, settings: AutopilotSettings | None = None,
-                 progress: Callable | None = None, angles=None) -> EnsembleResult:
+                 progress: Callable | None = None, angles=None, progress_every: float = 0.5) -> EnsembleResult:
     """Sail every boat of ``setup`` to ``target`` (world m) until all arrive or fail, or ``duration``.
 
     ``make_engine(setup, settings)`` builds the engine; ``angles`` is a PolarAngles, a list with
     one per ``setup.unique_designs``, or None (then each design's polar is computed or read from
     the cache).
-    ``progress(t, arrived_fraction, boat_steps_per_s)`` is called about twice a second.
+    ``progress(t, arrived_fraction, boat_steps_per_s)`` is called every ``progress_every`` wall seconds.
     """
     from taichi_sail.analysis.polar import autopilot_angles
 
@@ -102,7 +102,8 @@ def run_ensemble(setup: EnsembleSetup, target: tuple[float, float], make_engine:
     ens = make_engine(setup, settings)
     ens.set_polar_angles(angles)
     ens.set_autopilot(True, tx, ty, arrival_radius)
-    return sail(ens, (tx, ty), duration, n_tracks=n_tracks, track_dt=track_dt, progress=progress)
+    return sail(ens, (tx, ty), duration, n_tracks=n_tracks, track_dt=track_dt, progress=progress,
+                progress_every=progress_every)
 
 
 TRACK_NAMES = ("x", "y", "alpha", "beta")

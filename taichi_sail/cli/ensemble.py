@@ -218,7 +218,7 @@ def progress_bar(enabled: bool, duration: float):
     return report
 
 
-def chunk_progress_bar(enabled: bool, n_boats: int, n_chunks: int):
+def chunk_progress_bar(enabled: bool, n_boats: int, n_chunks: int, every: float = 0.5):
     """``report(merge, computed_boat_steps, elapsed_s)``: boats and chunks done, throughput of the chunks
     computed in this run (not of those read back with --resume)."""
     if not enabled:
@@ -232,11 +232,13 @@ def chunk_progress_bar(enabled: bool, n_boats: int, n_chunks: int):
         line = (f"[{bar}] boats {merge.boats_done:,}/{n_boats:,}  chunks {merge.chunks_done}/{n_chunks}  "
                 f"arrived {100 * merge.arrived / max(merge.boats_done, 1):5.1f}%  "
                 f"{boat_steps / max(elapsed, 1e-9) / 1e6:6.2f} M boat-steps/s")
-        if tty:
+        now = time.time()
+        if tty and (now - state["last"] > every or merge.chunks_done == n_chunks):
             print("\r" + line, end="", file=sys.stderr, flush=True)
-        elif time.time() - state["last"] > 5 or merge.chunks_done == n_chunks:
+            state["last"] = now
+        elif not tty and (now - state["last"] > max(every, 5.0) or merge.chunks_done == n_chunks):
             print(line, file=sys.stderr, flush=True)
-            state["last"] = time.time()
+            state["last"] = now
 
     return report
 
@@ -293,7 +295,8 @@ def run_ensemble_command(args) -> int:
         wall0 = time.perf_counter()
         result = run_ensemble(setup, target, make_engine, duration=duration, arrival_radius=radius,
                               n_tracks=0 if sweeps else args.tracks,
-                              progress=progress_bar(not args.no_progress, duration))
+                              progress=progress_bar(not args.no_progress, duration),
+                              progress_every=args.progress_every)
         if not args.no_progress and sys.stderr.isatty():
             print(file=sys.stderr)
         wall = time.perf_counter() - wall0
@@ -382,7 +385,7 @@ def _run_in_chunks(args, designs, sweeps, wind, target, duration, radius, inputs
                 else:
                     merge.add(done)
             resumed = len(ranges) - len(todo)
-            report = chunk_progress_bar(not args.no_progress, plan.n_boats, len(ranges))
+            report = chunk_progress_bar(not args.no_progress, plan.n_boats, len(ranges), args.progress_every)
             computed = {"boat_steps": 0, "first_s": None}
             wall0 = time.perf_counter()
 
