@@ -4,6 +4,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from taichi_sail.engines.api import EnsembleSetup
 from taichi_sail.model.params import WindParams
@@ -156,3 +158,21 @@ def test_kernel_wind_recurrence_equals_direct_evaluation(ti_cpu):
                                setup.wind[boat, 0], setup.wind[boat, 1], setup.wind[boat, 2])
         assert kernel.shape == direct.shape == (2 * n + 1, 2)
         assert np.abs(kernel - direct).max() <= 1e-12
+
+
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 2**63 - 1), offset=st.integers(0, 10**8 - 3), period=st.sampled_from([0, 0, 2, 7]))
+def test_kernel_draws_the_same_randoms_as_draw_randoms(ti_cpu, seed, offset, period):
+    """The kernel's own randoms (from the seed's key and the wind number) give the wind of explicit
+    ``draw_randoms`` bit for bit, for any seed (keys above 2^63 too), boat offset and period."""
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
+
+    drawn = EnsembleSetup.build(3, seed=seed, wind_offset=offset, wind_period=period)
+    numbers = drawn.wind_numbers()
+    assert numbers.tolist() == [((offset + i) % period if period else offset + i) for i in range(3)]
+    explicit = EnsembleSetup.build(3, randoms=np.stack([draw_randoms(seed, 1, first_boat=int(w))[0] for w in numbers]))
+    a, b = TaichiEnsemble(drawn), TaichiEnsemble(explicit)
+    for boat in range(3):
+        np.testing.assert_array_equal(a.kernel_wind_series(70, boat), b.kernel_wind_series(70, boat))
+    np.testing.assert_array_equal(drawn.omega, explicit.omega)
+    np.testing.assert_array_equal(drawn.phase, explicit.phase)
