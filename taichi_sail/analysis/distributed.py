@@ -261,19 +261,32 @@ class Cluster:
         return {"GPU": 1} if any(w.get("resources", {}).get("GPU") for w in workers) else None
 
     def run_chunks(self, plan: EnsemblePlan, ranges: Sequence[tuple[int, int]], on_result: Callable) -> None:
-        """Run the chunks ``ranges`` of ``plan``; ``on_result(EnsembleResult)`` for each as it arrives."""
-        from distributed import as_completed
+        """Run the chunks ``ranges`` of ``plan``; ``on_result(EnsembleResult)`` for each as it arrives.
+
+        At most two chunks per worker process are submitted at a time (one running, one waiting, so
+        that a worker never idles while a result travels back): a worker runs its chunks one after
+        the other, and a longer queue would leave the last chunks waiting on busy workers while
+        others idle. It also keeps the scheduler's and the client's memory bounded."""
+        from distributed import KilledWorker, as_completed
 
         key = plan.key(0, __version__)
         resources = self._gpu_resources(plan.arch)
-        futures = [self.client.submit(chunk_task, plan, a, b, __version__, key=f"taichi-sail-chunk-{key}-{a}-{b}",
-                                      pure=False, resources=resources) for a, b in ranges]
-        from distributed import KilledWorker
+        todo = list(reversed(ranges))
+        queue = as_completed(with_results=True)
 
+        def submit_more():
+            window = max(2, 2 * self.n_workers)
+            while todo and queue.count() < window:
+                a, b = todo.pop()
+                queue.add(self.client.submit(chunk_task, plan, a, b, __version__,
+                                             key=f"taichi-sail-chunk-{key}-{a}-{b}", pure=False, resources=resources))
+
+        submit_more()
         try:
-            for future, result in as_completed(futures, with_results=True):
+            for future, result in queue:
                 on_result(result)
                 future.release()
+                submit_more()
         except KilledWorker as exc:
             raise ClusterError(f"a chunk was lost with every worker that ran it ({exc}); the chunks finished so "
                                "far are kept: run again with --resume") from None
