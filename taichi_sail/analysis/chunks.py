@@ -149,7 +149,8 @@ class ChunkStore:
             np.savez(fh, **{k: getattr(result, k) for k in _ARRAYS}, **tracks,
                      meta=np.array(json.dumps({"first_boat": start, "simulated_time": result.simulated_time,
                                                "wall_seconds": result.wall_seconds,
-                                               "boat_steps": int(result.boat_steps), "worker": result.worker})))
+                                               "boat_steps": int(result.boat_steps), "worker": result.worker,
+                                               "cpu_seconds": result.cpu_seconds})))
         os.replace(tmp, path)
 
     def load(self, start: int, stop: int) -> EnsembleResult | None:
@@ -165,7 +166,8 @@ class ChunkStore:
             return None  # unreadable: the chunk runs again
         return EnsembleResult(**arrays, tracks=tracks, simulated_time=meta["simulated_time"],
                               wall_seconds=meta["wall_seconds"], boat_steps=meta["boat_steps"],
-                              first_boat=meta["first_boat"], worker=meta.get("worker"))
+                              first_boat=meta["first_boat"], worker=meta.get("worker"),
+                              cpu_seconds=meta.get("cpu_seconds", 0.0))
 
     def remove(self) -> None:
         shutil.rmtree(self.folder, ignore_errors=True)
@@ -195,6 +197,7 @@ class ChunkMerge:
         self.track_parts: dict[int, dict] = {}
         self.workers: dict[str, dict] = {}
         self.chunk_walls: list[float] = []
+        self.cpu_seconds = 0.0
 
     def add(self, result: EnsembleResult) -> None:
         a, b = result.first_boat, result.first_boat + result.n_boats
@@ -206,6 +209,7 @@ class ChunkMerge:
         self.boats_done += b - a
         self.arrived += int(np.count_nonzero(result.status == ARRIVED))
         self.chunk_walls.append(result.wall_seconds)
+        self.cpu_seconds += result.cpu_seconds
         if result.tracks:
             self.track_parts[a] = result.tracks
         w = result.worker or {}
@@ -226,7 +230,7 @@ class ChunkMerge:
         return EnsembleResult(status=self.status.astype(np.int32), arrival_time=self.arrival_time,
                               distance_to_target=empty, path_length=empty, tacks=empty, gybes=empty, max_heel=empty,
                               tracks=self.tracks(), simulated_time=self.simulated_time, wall_seconds=wall_seconds,
-                              boat_steps=self.boat_steps)
+                              boat_steps=self.boat_steps, cpu_seconds=self.cpu_seconds)
 
     def tracks(self) -> dict:
         """The first n_tracks boats' tracks over the whole run: a chunk that stopped before the others

@@ -39,6 +39,9 @@ class EnsembleResult:
     boat_steps: int = 0
     first_boat: int = 0
     """Index of this result's first boat in the whole ensemble (a chunk's start; 0 for a whole run)."""
+    cpu_seconds: float = 0.0
+    """Process CPU time (every thread) of the run loop, s: unlike ``wall_seconds`` it does not depend on
+    what else the machine runs."""
     worker: dict | None = None
     """Where a chunk ran ({'address', 'pid', 'taichi_inits'}), None in the client's own process."""
 
@@ -136,6 +139,7 @@ def sail(ens, target: tuple[float, float], duration: float, n_tracks: int = 0, t
 
     record()
     start = time.perf_counter()
+    cpu_start = time.process_time()
     last_report = start
     done = 0
     boat_steps = 0
@@ -156,6 +160,7 @@ def sail(ens, target: tuple[float, float], duration: float, n_tracks: int = 0, t
     if hasattr(ens, "sync"):
         ens.sync()
     wall = time.perf_counter() - start
+    cpu = time.process_time() - cpu_start
     status = ens.get("status")
     arrival = np.where(status == ARRIVED, ens.get("stop_time").astype(np.float64), np.nan)
     distance = np.hypot(tx - ens.get("x").astype(np.float64), ty - ens.get("y").astype(np.float64))
@@ -164,7 +169,7 @@ def sail(ens, target: tuple[float, float], duration: float, n_tracks: int = 0, t
         path_length=ens.get("path_length").astype(np.float64), tacks=ens.get("tacks"), gybes=ens.get("gybes"),
         max_heel=ens.get("max_heel").astype(np.float64),
         tracks={k: np.asarray(v) for k, v in tracks.items()} if n_tracks else {},
-        simulated_time=ens.t, wall_seconds=wall, boat_steps=boat_steps)
+        simulated_time=ens.t, wall_seconds=wall, boat_steps=boat_steps, cpu_seconds=cpu)
 
 
 def build_setup(n_boats: int, design: BoatParams | Sequence[BoatParams], wind: WindParams, seed: int,

@@ -458,6 +458,8 @@ def _summary(result, inputs, seed, wall) -> dict:
         "wall_seconds": wall, "kernel_wall_seconds": result.wall_seconds,
         "boat_steps": int(result.boat_steps),
         "boat_steps_per_s": result.boat_steps / max(result.wall_seconds, 1e-9),
+        "kernel_cpu_seconds": result.cpu_seconds,
+        "cpu_us_per_boat_step": result.cpu_seconds / max(result.boat_steps, 1) * 1e6,
     }
 
 
