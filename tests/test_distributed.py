@@ -86,8 +86,8 @@ class DaskCluster:
 
 @pytest.fixture(scope="module")
 def caches(polar_cache, tmp_path_factory):
-    """Two polar caches: the single-process runs compute the autopilot angles in the session's, the cluster
-    runs on the cluster into their own (so the cluster's angles are compared too)."""
+    """Two polar caches: the single-process runs compute the autopilot angles in the session's; the cluster
+    runs compute the reference boat's on the cluster into their own (so the cluster's angles are compared too)."""
     return polar_cache, tmp_path_factory.mktemp("cache_cluster")
 
 
@@ -135,7 +135,9 @@ def test_cluster_ensemble_sweep_and_polar_equal_the_single_process_run(cluster, 
         assert len(worker["pids"]) == 1 and set(worker["taichi_inits"].values()) == {1}
     assert not list((tmp_path / "e").glob(".chunks-*"))  # the store goes once the outputs are in
 
-    r = run(SWEEP + ["--scheduler", cluster.address, "--chunk-boats", "4", "--out", str(tmp_path / "s")], env)
+    # the sweep's designs' angles from the local cache (the reference boat's were compared above)
+    r = run(SWEEP + ["--scheduler", cluster.address, "--chunk-boats", "4", "--out", str(tmp_path / "s")],
+            base_env(caches[0]))
     assert r.returncode == 0, r.stderr
     assert (reference / "sweep" / "sweep.csv").read_bytes() == (tmp_path / "s" / "sweep.csv").read_bytes()
 
