@@ -231,7 +231,7 @@ START_VALUES.update(arrival_radius=AutopilotSettings().arrival_radius, last_tack
 START_VALUES.update(status=RUNNING)
 START_VALUES.update({name: 0 for name in AUTOPILOT_INTS})
 START_VALUES.update(tack_side=1)
-"""Every boat starts with the same values (seed section 3.1; the autopilot in manual mode, no target,
+"""Every boat starts with the same values (spec section 3.1; the autopilot in manual mode, no target,
 no wind estimate yet): one value per quantity."""
 
 
