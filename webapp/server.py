@@ -128,6 +128,9 @@ class Session:
                 continue
             try:
                 async with self.lock:
+                    if not self.running:  # paused while this frame waited for the lock
+                        owed = 0.0
+                        continue
                     dt = self.boat.ens.dt
                     owed += elapsed * self.speed / dt
                     n = min(int(owed), MAX_STEPS_PER_FRAME)
@@ -147,7 +150,8 @@ class Session:
             if self.last_snapshot and self.last_snapshot["status"] == "running":
                 self.running = True
         elif kind == "pause":
-            self.running = False
+            async with self.lock:  # after a step in flight, so no frame of a later time follows this one
+                self.running = False
         elif kind == "reset":
             await self.configure(self.boat.setup)
             return
