@@ -60,7 +60,7 @@ def test_sweep_writes_a_row_per_design(tmp_path, env):
 
 @pytest.mark.parametrize("bad, needle", [
     (["--sweep", "mast=1:2:3"], "--sweep"),
-    (["--sweep", "length=3:9:3"], "seed's range"),
+    (["--sweep", "length=3:9:3"], "spec's range"),
     (["--target=1200,0"], "1000"),
     (["--boats", "0"], "--boats"),
     (["--length", "nan"], "length"),

@@ -73,7 +73,7 @@ def settings_from_args(parser: argparse.ArgumentParser, items, fixed=()) -> Auto
 
 
 def wind_speeds_from_arg(parser: argparse.ArgumentParser, text: str, option: str = "--speeds") -> list[float]:
-    """The comma-separated wind speeds of ``option``, m/s; a speed that is not a number in the seed's
+    """The comma-separated wind speeds of ``option``, m/s; a speed that is not a number in the spec's
     range [4, 12] ends the tool with parser.error."""
     speeds = []
     for item in text.split(","):
@@ -82,7 +82,7 @@ def wind_speeds_from_arg(parser: argparse.ArgumentParser, text: str, option: str
         except ValueError:
             parser.error(f"{option}: {item!r} is not a number; expected comma-separated m/s in [4, 12]")
         if not 4.0 <= speed <= 12.0:
-            parser.error(f"{option}: {speed:g} is outside the seed's range; expected m/s in [4, 12]")
+            parser.error(f"{option}: {speed:g} is outside the spec's range; expected m/s in [4, 12]")
         speeds.append(speed)
     return speeds
 
@@ -98,7 +98,7 @@ def wind_from_arg(parser: argparse.ArgumentParser, text: str) -> WindParams:
         return WindParams(*values)
     except (TypeError, ValueError) as err:
         parser.error(f"--wind: {text!r}: {err}; expected one of {', '.join(WIND_PRESETS)} or MEAN,STD,DIR_STD "
-                     "within the seed's ranges")
+                     "within the spec's ranges")
 
 
 def ints_from_arg(parser: argparse.ArgumentParser, text: str, option: str, low: int, high: int) -> list[int]:

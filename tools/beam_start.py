@@ -1,7 +1,7 @@
 """Beam targets: why 90 and 270 deg differ. A mirror test.
 
 Four blocks of boats, targets 300 m away exactly abeam of each block's mean wind at t = 0:
-the seed's start (heading toward the target, or away from it) and the mirror image of each
+the spec's start (heading toward the target, or away from it) and the mirror image of each
 (the wind's direction function negated by shifting its phases by pi, the start heading and
 the target mirrored). Mirror pairs agree when the simulator and the autopilot are symmetric;
 the two kinds of start differ.
@@ -53,14 +53,14 @@ def main():
     wind_from = np.arctan2(-w[:, 1], -w[:, 0])
     normal, mirror = wind_from[:nb].mean(), wind_from[nb:2 * nb].mean()
     # (mean wind, target deg from it, start heading deg from it)
-    blocks = [(normal, -90, -90, "toward the target (seed's start)"), (mirror, 90, 90, "toward, mirrored"),
-              (normal, 90, -90, "away from the target (seed's start)"), (mirror, -90, 90, "away, mirrored")]
+    blocks = [(normal, -90, -90, "toward the target (the spec's start)"), (mirror, 90, 90, "toward, mirrored"),
+              (normal, 90, -90, "away from the target (the spec's start)"), (mirror, -90, 90, "away, mirrored")]
     tx, ty, alpha, sail = (np.zeros(4 * nb) for _ in range(4))
     for j, (m, target, start, _) in enumerate(blocks):
         sl = slice(j * nb, (j + 1) * nb)
         tx[sl], ty[sl] = 300 * math.cos(m + math.radians(target)), 300 * math.sin(m + math.radians(target))
         alpha[sl] = m + math.radians(start)
-        sail[sl] = -math.copysign(math.pi / 4, start)  # the seed's pi/4, to leeward
+        sail[sl] = -math.copysign(math.pi / 4, start)  # the spec's pi/4, to leeward
     e.set("alpha", alpha)
     e.set("sail", sail)
     e.command(sail=sail)

@@ -1,6 +1,6 @@
-"""Knockdowns no control could prevent: the best depowering there is, from the seed's start.
+"""Knockdowns no control could prevent: the best depowering there is, from the spec's start.
 
-At the seed's start every boat lies at rest with its sail at pi/4; in a strong gust some are knocked down
+At the spec's start every boat lies at rest with its sail at pi/4; in a strong gust some are knocked down
 before the sail, slewing at its limited rate, can be let go. Which ones is a property of the boat and its
 wind alone, and this run decides it: whatever a control does, it cannot take the force off the sail sooner.
 """
@@ -16,7 +16,7 @@ from taichi_sail.model.physics import rotate
 
 
 def start_knockdowns(setup: EnsembleSetup, make_engine, seconds: float = 5.0) -> np.ndarray:
-    """(N,) bool: the boats of ``setup`` that capsize within ``seconds`` of the seed's start even with the best
+    """(N,) bool: the boats of ``setup`` that capsize within ``seconds`` of the spec's start even with the best
     depowering there is. From t = 0, at every step, the sail is commanded to lie along the apparent wind at
     the hull (where this model's sail has neither lift nor drag), to the one of the two alignments nearer its
     present angle, so that it gets there as fast as its slew rate allows; the rudder stays centred.

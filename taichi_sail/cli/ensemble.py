@@ -146,7 +146,7 @@ def parse_sweep(text: str) -> tuple[str, np.ndarray]:
         raise ParameterError("--sweep", text, accepted) from None
     bad = values[~np.isfinite(values) | (values < low) | (values > high)]
     if bad.size:
-        raise ParameterError(f"--sweep {name}", float(bad[0]), f"values in [{low:g}, {high:g}] (the seed's range)")
+        raise ParameterError(f"--sweep {name}", float(bad[0]), f"values in [{low:g}, {high:g}] (the spec's range)")
     return name, values
 
 

@@ -55,7 +55,7 @@ WIND_COLUMNS = ("mean", "std", "dir_std")
 
 @dataclass(frozen=True)
 class ActuatorLimits:
-    """Rudder and sail travel and slew rates (model-decisions.md: limits the seed does not give).
+    """Rudder and sail travel and slew rates (docs/model.md: limits the spec does not give).
 
     Defaults: |gamma| <= pi/4 and |delta| <= pi/2; the rudder turns at 1 rad/s (a full
     sweep in about 1.6 s, like a small-boat tiller pilot), the sail at 0.5 rad/s (a sheet winch).
@@ -236,7 +236,7 @@ no wind estimate yet): one value per quantity."""
 
 
 def start_state(n_boats: int) -> dict[str, np.ndarray]:
-    """The seed's starting values (section 3.1) for N boats, and the autopilot's initial
+    """The spec's starting values (section 3.1) for N boats, and the autopilot's initial
     state (manual mode, no target, no wind estimate yet), arrays (N,)."""
     return {name: np.full(n_boats, value, dtype=np.int32 if name in INT_QUANTITIES else np.float64)
             for name, value in START_VALUES.items()}

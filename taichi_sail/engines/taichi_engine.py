@@ -1,7 +1,7 @@
 """The Taichi engine: one kernel launch advances N boats by K RK4 steps.
 
 Boats are the outermost (parallel) loop and the K substeps run inside it, each boat in
-registers. Dynamics are ``ti.func``s written per boat from the seed (section 5) and
+registers. Dynamics are ``ti.func``s written per boat from the spec (section 5) and
 ``docs/model.md``; ``physics.py`` is the independent NumPy twin they are tested against.
 
 Arrays are Taichi ndarrays, one per quantity, so the kernel is compiled once per
