@@ -63,7 +63,7 @@ class AutopilotSettings:
     tack_hysteresis: float = _setting(3.0 * _DEG, 0.0, 0.5, "rad", CORE,
                                       "how far past a layline before tacking or gybing")
     min_tack_interval: float = _setting(15.0, 0.0, 600.0, "s", CORE, "least time between two tacks or gybes")
-    heel_limit: float = _setting(60.0 * _DEG, 0.0, math.pi / 2, "rad", CORE,
+    heel_limit: float = _setting(55.0 * _DEG, 0.0, math.pi / 2, "rad", CORE,
                                  "predicted heel to leeward above which the sail is depowered")
     depower_span: float = _setting(
         15.0 * _DEG, 0.01, math.pi / 2, "rad", CORE,
