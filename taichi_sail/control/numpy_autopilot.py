@@ -200,7 +200,7 @@ def _choose_heading(q, ins, orders, t, target, active, tws, wind_from, s, table)
     """Steps 2 and 3: zone, tack and gybe decisions, pinch and foot, the heading wanted.
     Updates ``q``; returns the heading rad, the zone and whether a reach is pinned at the beat angle, (N,)
     each, and the per-speed reader of the polar table at the estimated wind speed."""
-    x, y, vx, vy, alpha = ins["x"], ins["y"], ins["vx"], ins["vy"], ins["heading"]
+    x, y, alpha = ins["x"], ins["y"], ins["heading"]
     to_x, to_y = orders["target_x"] - x, orders["target_y"] - y
     bearing = np.arctan2(to_y, to_x)
     distance = np.hypot(to_x, to_y)
@@ -244,7 +244,6 @@ def _choose_heading(q, ins, orders, t, target, active, tws, wind_from, s, table)
                               * np.maximum(1.0, s[SETTING_INDEX["header_full_wind"]] / tws))
                              & (tws <= s[SETTING_INDEX["header_max_wind"]])),
                           np.mod(other, 2.0 * math.pi) <= angle + hyst)
-    speed = np.hypot(vx, vy)
     turn = target & (new_zone != ZONE_DIRECT) & may_turn & on_layline & ~entering
     side = np.where(turn, -side, side)
     tack = turn & (new_zone == ZONE_BEAT)
@@ -257,21 +256,45 @@ def _choose_heading(q, ins, orders, t, target, active, tws, wind_from, s, table)
     q["last_tack_time"] = np.where(turn, t, q["last_tack_time"])
     q["tack_side"] = np.where(target, np.where(new_zone == ZONE_DIRECT, np.where(r >= 0.0, 1, -1), side), side)
     q["zone"] = np.where(target, new_zone, q["zone"])
-    course = np.where(speed > LEEWAY_MIN_SPEED, np.arctan2(vy, vx), alpha)
+    direct, pinned = _direct_heading(ins, bearing, r, near, lay, beat, wind_from, s)
+    pinned &= new_zone == ZONE_DIRECT
+    beat_heading = wind_from + side * angle
+    heading = np.where(new_zone == ZONE_DIRECT, direct, beat_heading)
+    heading = _pinch_and_foot(q, heading, t, target, active, new_zone, near, tws, wind_from, side, at_speed, s)
+    heading = np.where(target, heading, orders["heading_setpoint"])
+    if s[SETTING_INDEX["wear_instead_of_tack"]] > 0.5:
+        # any big turn whose short way crosses head to wind goes round through downwind instead
+        # (the start, a zone change): from rest or slow, this boat stalls in irons
+        short = wrap(heading - alpha)
+        twa_now = wrap(alpha - wind_from)
+        crosses = (twa_now * (twa_now + short) < 0.0) & (np.abs(short) > math.pi / 2)
+        q["wearing"] = np.where(target & active & (q["wearing"] == 0) & crosses, np.where(short >= 0.0, -1, 1),
+                                q["wearing"])
+    return heading, new_zone, pinned, at_speed
+
+
+def _direct_heading(ins, bearing, r, near, lay, beat, wind_from, s):
+    """Step 3, straight at the target: the course over ground on the bearing (leeway made good), height
+    banked on a tight reach, never higher than the beat angle. Returns (heading rad, whether it is pinned at
+    the beat angle), (N,) each."""
+    alpha, vx, vy = ins["heading"], ins["vx"], ins["vy"]
+    course = np.where(np.hypot(vx, vy) > LEEWAY_MIN_SPEED, np.arctan2(vy, vx), alpha)
     # steering straight at the target aims the course over ground, not the bow, at it (leeway)
-    direct = bearing + np.clip(wrap(alpha - course), -s[SETTING_INDEX["max_leeway_correction"]],
-                               s[SETTING_INDEX["max_leeway_correction"]])
+    limit = s[SETTING_INDEX["max_leeway_correction"]]
+    direct = bearing + np.clip(wrap(alpha - course), -limit, limit)
     # bank height on a tight reach: point above the bearing by the shortfall from lay + margin
-    shortfall = np.maximum(lay + s[SETTING_INDEX["reach_margin"]] - abs_r, 0.0)
+    shortfall = np.maximum(lay + s[SETTING_INDEX["reach_margin"]] - np.abs(r), 0.0)
     direct = direct - np.where(r >= 0.0, 1.0, -1.0) * np.where(near, 0.0, shortfall)
     # never point higher than the beat angle while steering straight
     direct_twa = wrap(direct - wind_from)
-    pinned = (new_zone == ZONE_DIRECT) & (np.abs(direct_twa) < beat)
-    direct = np.where(pinned, wind_from + np.where(direct_twa >= 0.0, 1.0, -1.0) * beat, direct)
-    beat_heading = wind_from + side * angle
-    heading = np.where(new_zone == ZONE_DIRECT, direct, beat_heading)
-    # pinch and foot on a beat in steady wind: bear away to build speed, luff up to turn it to windward
-    cycling = (target & (new_zone == ZONE_BEAT) & (q["wearing"] == 0) & ~near
+    pinned = np.abs(direct_twa) < beat
+    return np.where(pinned, wind_from + np.where(direct_twa >= 0.0, 1.0, -1.0) * beat, direct), pinned
+
+
+def _pinch_and_foot(q, heading, t, target, active, zone, near, tws, wind_from, side, at_speed, s):
+    """Step 3, pinch and foot on a beat in steady wind: bear away to build speed, luff up to turn it to
+    windward. Updates ``q["foot_start_time"]``; returns the heading, rad, (N,)."""
+    cycling = (target & (zone == ZONE_BEAT) & (q["wearing"] == 0) & ~near
                & (q["wind_gust"] < s[SETTING_INDEX["pinch_max_gust"]]
                   * np.minimum(1.0, s[SETTING_INDEX["pinch_wind_light"]] / np.maximum(tws, 1e-9)))
                & (at_speed(CYCLE_COLUMN) >= 0.5))
@@ -288,18 +311,8 @@ def _choose_heading(q, ins, orders, t, target, active, tws, wind_from, s, table)
     restart = ~cycling | (t - q["foot_start_time"] >= foot_time + pinch_time)
     q["foot_start_time"] = np.where(active & target & restart, t, q["foot_start_time"])
     pinching = t - q["foot_start_time"] >= foot_time
-    heading = np.where(cycling, wind_from + side * np.where(pinching, pinch_angle, s[SETTING_INDEX["foot_angle"]]),
-                       heading)
-    heading = np.where(target, heading, orders["heading_setpoint"])
-    if s[SETTING_INDEX["wear_instead_of_tack"]] > 0.5:
-        # any big turn whose short way crosses head to wind goes round through downwind instead
-        # (the start, a zone change): from rest or slow, this boat stalls in irons
-        short = wrap(heading - alpha)
-        twa_now = wrap(alpha - wind_from)
-        crosses = (twa_now * (twa_now + short) < 0.0) & (np.abs(short) > math.pi / 2)
-        q["wearing"] = np.where(target & active & (q["wearing"] == 0) & crosses, np.where(short >= 0.0, -1, 1),
-                                q["wearing"])
-    return heading, new_zone, pinned, at_speed
+    return np.where(cycling, wind_from + side * np.where(pinching, pinch_angle, s[SETTING_INDEX["foot_angle"]]),
+                    heading)
 
 
 def _rudder_command(q, ins, heading, target, orders, s, rudder_max):
