@@ -62,3 +62,22 @@ def test_settings_table_lists_every_setting_once():
     names = [f.name for f in fields(AutopilotSettings)]
     assert len(rows) == 2 + len(names)
     assert all(sum(f"`{n}`" in r for r in rows) == 1 for n in names)
+
+
+def test_tactic_table_gain_against_the_seed_spread(tmp_path):
+    import json
+
+    def run_file(name, arrived_by_seed):
+        runs = [{"wind": [8.0, 1.0, 0.2], "seed": seed,
+                 "directions": {"0": {"arrived_early": [True] * a + [False] * (4 - a), "capsized": [False] * 4,
+                                      "vmg": [0.1 * a] * 4}}}
+                for seed, a in arrived_by_seed.items()]
+        path = tmp_path / name
+        path.write_text(json.dumps({"runs": runs}))
+        return path
+
+    base = run_file("base.json", {1: 4, 2: 3, 3: 4})  # 100 / 75 / 100 %: spread 25 points
+    off = run_file("off.json", {1: 1, 2: 0, 3: 1})
+    table = _tool("tactic_table")
+    (row,) = table.rows(table.load(str(base)), "a tactic", table.load(str(off)))
+    assert row.startswith("| a tactic | 8 | upwind (0, 45, 315) | +75.0 (+75.0 .. +75.0) / 25.0 **"), row
