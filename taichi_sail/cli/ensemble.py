@@ -351,7 +351,6 @@ def _run_in_chunks(args, designs, sweeps, wind, target, duration, radius, inputs
         store_folder,
         write_parquet_part,
     )
-    from taichi_sail.analysis.polar import autopilot_angles
     from taichi_sail.control.settings import AutopilotSettings
     from taichi_sail.model.params import check_real as _check
 
@@ -362,13 +361,7 @@ def _run_in_chunks(args, designs, sweeps, wind, target, duration, radius, inputs
     t_start = time.perf_counter()
     with cluster if cluster is not None else contextlib.nullcontext():
         make_engine = None if cluster is not None else engine_factory(args)
-        if cluster is not None:
-            def compute(missing):
-                return cluster.compute_angles(missing, settings, dt, args.engine, args.arch, args.precision)
-
-            angles = autopilot_angles(designs, None, settings=settings, dt=dt, compute=compute)
-        else:
-            angles = autopilot_angles(designs, lambda s: make_engine(s, settings), settings=settings, dt=dt)
+        angles = _autopilot_angles(args, designs, settings, dt, cluster, make_engine)
         plan = EnsemblePlan(designs=tuple(designs), realizations=args.boats, wind=wind, seed=args.seed, dt=dt,
                             target=tuple(target), duration=duration, arrival_radius=radius, angles=tuple(angles),
                             settings=settings, n_tracks=0 if sweeps else args.tracks, engine=args.engine,
@@ -377,13 +370,7 @@ def _run_in_chunks(args, designs, sweeps, wind, target, duration, radius, inputs
             store = ChunkStore(store_folder(staging.out, plan.key(chunk_boats, __version__)))
             ranges = plan.ranges(chunk_boats)
             merge = ChunkMerge(plan, len(ranges))
-            todo = []
-            for a, b in ranges:
-                done = store.load(a, b) if args.resume else None
-                if done is None:
-                    todo.append((a, b))
-                else:
-                    merge.add(done)
+            todo = _chunks_to_compute(store, ranges, merge) if args.resume else list(ranges)
             resumed = len(ranges) - len(todo)
             report = chunk_progress_bar(not args.no_progress, plan.n_boats, len(ranges), args.progress_every)
             computed = {"boat_steps": 0, "first_s": None}
@@ -427,6 +414,31 @@ def _run_in_chunks(args, designs, sweeps, wind, target, duration, radius, inputs
         store.remove()
     print(_table(summary, args.out))
     return 0
+
+
+def _autopilot_angles(args, designs, settings, dt, cluster, make_engine) -> list:
+    """Each design's polar angles, from the cache or computed once here or on the cluster, never per chunk."""
+    from taichi_sail.analysis.polar import autopilot_angles
+
+    if cluster is None:
+        return autopilot_angles(designs, lambda s: make_engine(s, settings), settings=settings, dt=dt)
+
+    def compute(missing):
+        return cluster.compute_angles(missing, settings, dt, args.engine, args.arch, args.precision)
+
+    return autopilot_angles(designs, None, settings=settings, dt=dt, compute=compute)
+
+
+def _chunks_to_compute(store, ranges, merge) -> list:
+    """The (first, end) boat ranges not finished in ``store``; the finished ones go into ``merge``."""
+    todo = []
+    for a, b in ranges:
+        done = store.load(a, b)
+        if done is None:
+            todo.append((a, b))
+        else:
+            merge.add(done)
+    return todo
 
 
 def _spread(values) -> dict | None:
