@@ -33,6 +33,11 @@ def test_train_cem_smoke(tmp_path):
         assert 0.0 <= report["held_out"][who]["arrival_rate"] <= 1.0
     assert (tmp_path / "learning_curve.png").stat().st_size > 1000
 
+    again = tmp_path / "again"
+    assert cem.main(["--evaluate", str(tmp_path / "cem.json"), "--out", str(again)]) == 0
+    evaluation = json.loads((again / "evaluation.json").read_text())["held_out"]
+    assert evaluation == report["held_out"]  # the same held-out episodes, sailed again
+
 
 def test_cem_policy_is_mirror_symmetric():
     cem = _tool("train_cem")
@@ -48,6 +53,10 @@ def test_cem_refuses_bad_arguments(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         cem.main(["--population", "0", "--out", str(tmp_path)])
     assert e.value.code == 2 and "--population" in capsys.readouterr().err
+    (tmp_path / "not_cem.json").write_text("{}")
+    with pytest.raises(SystemExit) as e:
+        cem.main(["--evaluate", str(tmp_path / "not_cem.json"), "--out", str(tmp_path / "x")])
+    assert e.value.code == 2 and "--evaluate" in capsys.readouterr().err and not (tmp_path / "x").exists()
 
 
 def test_env_throughput_smoke(tmp_path):

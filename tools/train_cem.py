@@ -3,6 +3,7 @@ compared with the built-in autopilot on the same held-out winds and targets.
 
     .venv/bin/python tools/train_cem.py --out runs/cem                      # the documented run
     .venv/bin/python tools/train_cem.py --iterations 2 --population 4 --episodes 2 --eval-episodes 8 --out /tmp/cem
+    .venv/bin/python tools/train_cem.py --evaluate docs/results/cem_seed0.json --out runs/cem_eval0
 
 The policy is mirror-symmetric: the observation is turned so that the apparent wind comes
 from port (side s = +1) or starboard (s = -1) alike, a linear map with tanh gives the
@@ -13,6 +14,8 @@ and refits the Gaussian to the best ``--elite`` fraction by return.
 
 Writes OUT/cem.json (per iteration: arrival rate, mean arrival time and mean return of the
 population's episodes, wall time; the final held-out comparison) and OUT/learning_curve.png.
+``--evaluate CEM_JSON`` trains nothing: it sails a stored policy and the autopilot (as it is now)
+on that run's held-out episodes and writes OUT/evaluation.json.
 """
 
 from __future__ import annotations
@@ -128,6 +131,28 @@ def plot(history: list[dict], reference: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def held_out_comparison(theta: np.ndarray, seed: int, episodes: int, max_episode_seconds: float) -> dict:
+    """The policy ``theta`` and the autopilot on the held-out episodes of training seed ``seed``."""
+    from taichi_sail.envs import SailboatVectorEnv
+
+    env = SailboatVectorEnv(num_envs=episodes, max_episode_seconds=max_episode_seconds)
+    seeds = [10**9 + seed * 10**6 + i for i in range(episodes)]  # apart from every training and check episode
+    policy = summary(run_episodes(env, np.tile(theta, (episodes, 1)), seeds))
+    autopilot = summary(autopilot_episodes(env.config, seeds))
+    return {"policy": policy, "autopilot": autopilot,
+            "policy_over_autopilot_arrival": policy["arrival_rate"] / max(autopilot["arrival_rate"], 1e-12)}
+
+
+def evaluate_stored(path: Path, out: Path) -> int:
+    report = json.loads(path.read_text())
+    options = report["options"]
+    held_out = held_out_comparison(np.asarray(report["policy_parameters"]), options["seed"],
+                                   options["eval_episodes"], options["max_episode_seconds"])
+    (out / "evaluation.json").write_text(json.dumps({"policy_file": str(path), "held_out": held_out}, indent=1))
+    print(json.dumps(held_out, indent=1))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--iterations", type=int, default=200)
@@ -142,6 +167,8 @@ def main(argv=None) -> int:
     ap.add_argument("--train-seconds", type=float, default=120.0, help="time limit of the training episodes")
     ap.add_argument("--minutes", type=float, default=20.0, help="stop training after this wall time")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--evaluate", metavar="CEM_JSON",
+                    help="no training: the stored policy of a cem.json and the autopilot on its held-out episodes")
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
     for name in ("iterations", "population", "episodes", "eval_episodes", "check_episodes"):
@@ -150,6 +177,14 @@ def main(argv=None) -> int:
     if not 0.0 < args.elite <= 1.0:
         ap.error(f"--elite: {args.elite} is not accepted; expected a fraction in (0, 1]")
     out = Path(args.out)
+    if args.evaluate:
+        stored = Path(args.evaluate)
+        try:
+            json.loads(stored.read_text())["policy_parameters"]
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            ap.error(f"--evaluate: {args.evaluate} is not accepted ({e}); expected a cem.json written by this tool")
+        out.mkdir(parents=True, exist_ok=True)
+        return evaluate_stored(stored, out)
     out.mkdir(parents=True, exist_ok=True)
 
     from taichi_sail.envs import SailboatVectorEnv
@@ -157,13 +192,11 @@ def main(argv=None) -> int:
     options = {"max_episode_seconds": args.max_episode_seconds}
     n_train = args.population * args.episodes
     train_env = SailboatVectorEnv(num_envs=n_train, max_episode_seconds=args.train_seconds)
-    eval_env = SailboatVectorEnv(num_envs=args.eval_episodes, **options)
     check_env = SailboatVectorEnv(num_envs=args.check_episodes, **options)
     rng = np.random.default_rng(args.seed)
     dim = 2 * N_FEATURES
     mean, std = np.zeros(dim), np.full(dim, args.init_std)
     n_elite = max(1, int(round(args.elite * args.population)))
-    eval_seeds = [10**9 + args.seed * 10**6 + i for i in range(args.eval_episodes)]
     start = time.perf_counter()
     history = []
     for it in range(args.iterations):
@@ -185,15 +218,11 @@ def main(argv=None) -> int:
         if time.perf_counter() - start > 60.0 * args.minutes:
             break
     train_wall = time.perf_counter() - start
-    policy = summary(run_episodes(eval_env, np.tile(mean, (args.eval_episodes, 1)), eval_seeds))
-    autopilot = summary(autopilot_episodes(eval_env.config, eval_seeds))
+    held_out = held_out_comparison(mean, args.seed, args.eval_episodes, args.max_episode_seconds)
     report = {"options": vars(args), "env_options": options, "training_wall_s": train_wall,
-              "iterations": history, "held_out": {"policy": policy, "autopilot": autopilot,
-                                                  "policy_over_autopilot_arrival":
-                                                  policy["arrival_rate"] / max(autopilot["arrival_rate"], 1e-12)},
-              "policy_parameters": mean.tolist()}
+              "iterations": history, "held_out": held_out, "policy_parameters": mean.tolist()}
     (out / "cem.json").write_text(json.dumps(report, indent=1))
-    plot(history, autopilot, out / "learning_curve.png")
+    plot(history, held_out["autopilot"], out / "learning_curve.png")
     print(json.dumps(report["held_out"], indent=1))
     return 0
 
