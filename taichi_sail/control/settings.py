@@ -11,7 +11,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from taichi_sail.model.params import check_real
+from taichi_sail.model.params import RangedFields
 
 MODE_MANUAL, MODE_HEADING, MODE_TARGET = 0, 1, 2
 """What steers a boat: ``command()`` (manual), the heading hold (the polar's runs), or the autopilot to a target."""
@@ -47,7 +47,7 @@ _DEG = math.pi / 180.0
 
 
 @dataclass(frozen=True)
-class AutopilotSettings:
+class AutopilotSettings(RangedFields):
     """Tuning constants, SI units, shared by every boat of an ensemble; validated on creation.
 
     Each field's metadata holds its accepted ``range`` (low, high), ``unit``, ``group`` (one of
@@ -135,16 +135,6 @@ class AutopilotSettings:
         "the cycle runs only while the gust level is below this times min(1, pinch_wind_light / tws): in gusts "
         "the plain beat, which plays the shifts, gains more, and in strong wind a gust of the same relative size "
         "heels the boat more (0: never cycle)")
-
-    def __post_init__(self):
-        for f in fields(self):
-            low, high = f.metadata["range"]
-            object.__setattr__(self, f.name, check_real(f.name, getattr(self, f.name), low, high))
-
-    @classmethod
-    def ranges(cls) -> dict[str, tuple[float, float]]:
-        """Accepted (low, high) of each setting, SI, by field name."""
-        return {f.name: f.metadata["range"] for f in fields(cls)}
 
     @classmethod
     def describe(cls) -> list[dict]:

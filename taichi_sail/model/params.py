@@ -33,12 +33,36 @@ def check_real(name: str, value, low: float, high: float) -> float:
     return as_float
 
 
+class RangedFields:
+    """What the frozen parameter dataclasses share: each field carries ``metadata["range"]`` and is
+    checked against it on creation (``check_real``; the error names ``_name_prefix + field``)."""
+
+    _name_prefix = ""
+
+    def __post_init__(self):
+        for f in fields(self):
+            low, high = f.metadata["range"]
+            object.__setattr__(self, f.name, check_real(self._name_prefix + f.name, getattr(self, f.name), low, high))
+
+    @classmethod
+    def ranges(cls) -> dict[str, tuple[float, float]]:
+        """Accepted (low, high) of each field, SI, by field name."""
+        return {f.name: f.metadata["range"] for f in fields(cls)}
+
+    def replace(self, **changes):
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def as_dict(self) -> dict[str, float]:
+        return dataclasses.asdict(self)
+
+
 def _ranged(default: float, low: float, high: float, unit: str, doc: str):
     return field(default=default, metadata={"range": (low, high), "unit": unit, "doc": doc})
 
 
 @dataclass(frozen=True)
-class BoatParams:
+class BoatParams(RangedFields):
     """The seven boat parameters of spec section 2.1 and the attributes derived from them.
 
     Defaults are the reference boat (docs/model.md, section 3).
@@ -51,23 +75,6 @@ class BoatParams:
     keel_area_ratio: float = _ranged(0.06, 0.02, 0.1, "1", "keel area to sail area A_K/A_S")
     rudder_area_ratio: float = _ranged(0.0135, 0.007, 0.02, "1", "rudder area to sail area A_R/A_S")
     ballast_ratio: float = _ranged(0.8, 0.6, 1.0, "1", "ballast mass to upper hull mass M_B/M_H")
-
-    def __post_init__(self):
-        for f in fields(self):
-            low, high = f.metadata["range"]
-            object.__setattr__(self, f.name, check_real(f.name, getattr(self, f.name), low, high))
-
-    @classmethod
-    def ranges(cls) -> dict[str, tuple[float, float]]:
-        """Accepted (min, max) of each parameter, by field name."""
-        return {f.name: f.metadata["range"] for f in fields(cls)}
-
-    def replace(self, **changes) -> BoatParams:
-        """A copy with some parameters changed (validated again)."""
-        return dataclasses.replace(self, **changes)
-
-    def as_dict(self) -> dict[str, float]:
-        return dataclasses.asdict(self)
 
     # --- derived attributes, spec section 2.1 table, in its order ---
     @property
@@ -191,27 +198,14 @@ DERIVED_ATTRIBUTES = (
 
 
 @dataclass(frozen=True)
-class WindParams:
+class WindParams(RangedFields):
     """The three wind parameters of spec section 2.2 (defaults 8 m/s, 1 m/s, 0.2 rad)."""
 
     mean: float = _ranged(8.0, 4.0, 12.0, "m/s", "approximate speed mean mu_v")
     std: float = _ranged(1.0, 0.0, 3.0, "m/s", "approximate speed standard deviation sigma_v")
     dir_std: float = _ranged(0.2, 0.0, math.pi / 4.0, "rad", "approximate direction standard deviation sigma_theta")
 
-    def __post_init__(self):
-        for f in fields(self):
-            low, high = f.metadata["range"]
-            object.__setattr__(self, f.name, check_real(f"wind_{f.name}", getattr(self, f.name), low, high))
-
-    @classmethod
-    def ranges(cls) -> dict[str, tuple[float, float]]:
-        return {f.name: f.metadata["range"] for f in fields(cls)}
-
-    def replace(self, **changes) -> WindParams:
-        return dataclasses.replace(self, **changes)
-
-    def as_dict(self) -> dict[str, float]:
-        return dataclasses.asdict(self)
+    _name_prefix = "wind_"
 
 
 def check_target(x, y, name: str = "target") -> tuple[float, float]:
