@@ -64,7 +64,7 @@ def _worker_threads() -> int | None:
         from distributed import get_worker
 
         return int(get_worker().state.nthreads)
-    except (ImportError, ValueError, AttributeError):
+    except (ValueError, AttributeError):  # not inside a worker
         return None
 
 
@@ -74,7 +74,7 @@ def _worker_address() -> str:
         from distributed import get_worker
 
         return get_worker().address
-    except (ImportError, ValueError):
+    except ValueError:  # not inside a worker
         return "local"
 
 

@@ -272,11 +272,6 @@ def run_ensemble_command(args) -> int:
     check_real("--progress-every", args.progress_every, 0.0, 3600.0)
     if args.chunk_boats is not None and not 1 <= args.chunk_boats <= 10**8:
         raise ParameterError("--chunk-boats", args.chunk_boats, "an integer in [1, 100000000]")
-    if args.boats_format == "parquet":
-        try:
-            import pyarrow.parquet  # noqa: F401
-        except ImportError:
-            raise UsageError("--boats-format parquet needs pyarrow: pip install pyarrow") from None
     sweeps = [parse_sweep(s) for s in args.sweep]
     designs = sweep_designs(boat, sweeps) if sweeps else [boat]
     cluster = cluster_from_args(args)
