@@ -143,8 +143,8 @@ def held_out_comparison(theta: np.ndarray, seed: int, episodes: int, max_episode
             "policy_over_autopilot_arrival": policy["arrival_rate"] / max(autopilot["arrival_rate"], 1e-12)}
 
 
-def evaluate_stored(path: Path, out: Path) -> int:
-    report = json.loads(path.read_text())
+def evaluate_stored(report: dict, path: Path, out: Path) -> int:
+    """``report``: the cem.json read from ``path``; writes OUT/evaluation.json."""
     options = report["options"]
     held_out = held_out_comparison(np.asarray(report["policy_parameters"]), options["seed"],
                                    options["eval_episodes"], options["max_episode_seconds"])
@@ -180,11 +180,14 @@ def main(argv=None) -> int:
     if args.evaluate:
         stored = Path(args.evaluate)
         try:
-            json.loads(stored.read_text())["policy_parameters"]
+            report = json.loads(stored.read_text())
+            for key in ("seed", "eval_episodes", "max_episode_seconds"):
+                report["options"][key]
+            report["policy_parameters"]
         except (OSError, ValueError, KeyError, TypeError) as e:
-            ap.error(f"--evaluate: {args.evaluate} is not accepted ({e}); expected a cem.json written by this tool")
+            ap.error(f"--evaluate: {args.evaluate} is not accepted ({e!r}); expected a cem.json written by this tool")
         out.mkdir(parents=True, exist_ok=True)
-        return evaluate_stored(stored, out)
+        return evaluate_stored(report, stored, out)
     out.mkdir(parents=True, exist_ok=True)
 
     from taichi_sail.envs import SailboatVectorEnv
