@@ -112,6 +112,9 @@ RETIRED_PARAMS = {
     "AP_SHOOT_REACH": "the autopilot no longer shoots targets (it did not gain)",
     "AP_SHOOT_COAST": "the autopilot no longer shoots targets (it did not gain)",
     "AP_PINCH_ANGLE": "the autopilot no longer shoots targets (it did not gain)",
+    **{name: "pinch and foot gave way to the windward helm (AP_WINDWARD_MAX_)" for name in (
+        "AP_FOOT_ANGLE", "AP_FOOT_TIME", "AP_PINCH_ANGLE_L", "AP_PINCH_ANGLE_S", "AP_PINCH_TIME_LI",
+        "AP_PINCH_TIME_ST", "AP_PINCH_WIND_LI", "AP_PINCH_WIND_ST", "AP_PINCH_MAX_GUS")},
 }
 """Parameters earlier versions had and wrote to ``--params`` files, with why they went: a file that
 still holds one loads (the value is ignored, with a note on stderr) and loses it on its next rewrite."""

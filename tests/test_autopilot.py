@@ -1,11 +1,18 @@
 """Autopilot and ensembles: the control law in both engines, arrival, tacks, reproducibility."""
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from taichi_sail.control.settings import DEFAULT_ANGLES, MODE_TARGET, AutopilotSettings, PolarAngles
+from taichi_sail.control.settings import (
+    DEFAULT_ANGLES,
+    DEFAULT_WINDWARD_GAIN,
+    MODE_TARGET,
+    AutopilotSettings,
+    PolarAngles,
+)
 from taichi_sail.engines.api import ARRIVED, RUNNING, EnsembleSetup
 from taichi_sail.engines.numpy_engine import NumpyEnsemble
 from taichi_sail.model.params import BoatParams, WindParams
@@ -29,7 +36,7 @@ REFERENCE_LIKE_ANGLES = PolarAngles(beat_angle=(math.radians(75.0),) * 5, run_an
 
 def _varied_angles():
     """Polar data like the reference boat's that change with the wind speed (beat 70-78 deg, course made good
-    84-92 deg, run 145-165 deg, a sail table that varies over both axes, the cycle off at 10 m/s), so that
+    84-92 deg, run 145-165 deg, a sail table that varies over both axes, a windward mode of 33-41 deg), so that
     every interpolation counts."""
     speeds = np.arange(5)
     twa = np.radians(np.arange(0, 181, 5))
@@ -38,7 +45,8 @@ def _varied_angles():
                        run_angle=tuple(np.radians(145.0 + 5.0 * speeds)),
                        beat_course=tuple(np.radians(84.0 + 2.0 * speeds)),
                        beat_sail=tuple(np.radians(33.0 + speeds)), run_sail=tuple(np.radians(75.0 + speeds)),
-                       sail=tuple(map(tuple, sail)), pinch_cycle=(1.0, 1.0, 1.0, 0.0, 1.0))
+                       sail=tuple(map(tuple, sail)), windward_angle=tuple(np.radians(33.0 + 2.0 * speeds)),
+                       windward_sail=tuple(np.radians(37.5 + speeds)), windward_gain=tuple(0.4 + 0.05 * speeds))
 
 
 def _numpy_lanes(start, setup, boat_of_lane, step0, n_steps, settings, polar_rows, polar_angles):
@@ -128,8 +136,8 @@ def _numpy_lanes(start, setup, boat_of_lane, step0, n_steps, settings, polar_row
 
 def test_taichi_autopilot_matches_numpy_lane_by_lane_for_600_s(ti_cpu):
     """The two forms of the autopilot, lane by lane, over 600 s in which tacks (header tacks among them), gybes,
-    depowering and the pinch-and-foot cycle all occur: 24 boats of different designs in different winds (gusty,
-    and steady, where the cycle runs), targets in every direction and at several distances, a boat that
+    depowering and the windward helm all occur: 24 boats of different designs in different winds (gusty and
+    steady, below and above windward_max_wind), targets in every direction and at several distances, a boat that
     arrives getting a new target. The Taichi engine sails the whole run; every second, the NumPy form restarts
     from the Taichi state and sails that second, and every per-boat quantity must agree. (Restarting each
     second keeps a near-tie in a discrete choice, which either form may take in the last bit, from growing
@@ -180,12 +188,10 @@ def test_taichi_autopilot_matches_numpy_lane_by_lane_for_600_s(ti_cpu):
             assert mismatch.size == 0, (name, mismatch[:5] // n, mismatch[:5] % n)
         else:
             np.testing.assert_allclose(got[name], value, rtol=1e-7, atol=1e-9, err_msg=name, equal_nan=True)
-    # the cycle's clock restarts at every step it does not run: an older start at the end of a second means it ran
-    cycling = [(s["status"] == RUNNING) & (s["foot_start_time"] < (step + chunk - 1) * setup.dt - 1e-6)
-               for s, step in zip(ends, step0)]
+    windward = expect["windward"][expect["status"] == RUNNING]
     assert events["tacks"] >= 10 and events["gybes"] >= 3, events
     assert events["header tacks"] >= 5 and events["depowered"] >= 1000, events
-    assert np.any(cycling), "the pinch-and-foot cycle never ran"
+    assert 0 < windward.sum() < windward.size, "the windward helm never ran, or always"
     assert ((lanes["status"] == RUNNING) & (expect["status"] == ARRIVED)).sum() >= 10
 
 
@@ -369,7 +375,9 @@ def test_a_tight_reach_banks_height(ti_cpu, engine):
     cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
     upwind = {}
     for margin in (0.0, math.radians(20.0)):
-        e = cls(EnsembleSetup.build(1, wind=WindParams(8, 0, 0)), settings=AutopilotSettings(reach_margin=margin))
+        # the PD helm throughout (windward_max_wind=0): the margin alone makes the difference
+        e = cls(EnsembleSetup.build(1, wind=WindParams(8, 0, 0)),
+                settings=AutopilotSettings(reach_margin=margin, windward_max_wind=0.0))
         e.set_polar_angles(REFERENCE_LIKE_ANGLES)
         a = WIND_FROM + math.radians(100.0)
         e.set_autopilot(True, 600.0 * math.cos(a), 600.0 * math.sin(a))
@@ -391,33 +399,26 @@ def test_final_approach_steers_straight_at_a_close_target(ti_cpu, engine):
     np.testing.assert_array_equal(s["zone"], [0, 2])
 
 
-def _steady_beat_quantities(n, gust):
-    """A wind estimate and mean equal to the steady 8 m/s wind, and the given gust level."""
-    w = WindParams(8, 0, 0)
-    e = NumpyEnsemble(EnsembleSetup.build(n, wind=w))
-    tw = e.wind_at(0.0)
-    return {"wind_est_x": tw[:, 0], "wind_est_y": tw[:, 1], "wind_mean_x": tw[:, 0], "wind_mean_y": tw[:, 1],
-            "wind_gust": np.asarray(gust, dtype=float)}
-
-
 @pytest.mark.parametrize("engine", ["numpy", "taichi"])
-def test_pinch_and_foot_cycle_runs_in_steady_wind_only(ti_cpu, engine):
-    """Beating at 55 deg toward a target dead upwind in steady 8 m/s: 0 s into the cycle the bow
-    bears away to foot_angle (rudder to bear away), 25 s in (past foot_time 20 s) it luffs up to the
-    pinch angle, 60 s in (past foot + pinch) the cycle starts again with a foot. With a gust level
-    above pinch_max_gust it beats as before (heading 55 deg: no heading error)."""
+def test_windward_helm_steers_from_the_mean_wind_below_windward_max_wind(ti_cpu, engine):
+    """Beating toward a target dead upwind in steady 8 m/s, the slow mean wind 10 deg off the wind: below
+    windward_max_wind the heading wanted is the windward angle from the mean wind and the rudder the windward
+    gain on that heading error alone; with windward_max_wind below the mean wind's speed the boat beats at the
+    beat angle from the wind estimate, under the PD law."""
     from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
-    q = _steady_beat_quantities(4, [0.0, 0.0, 0.0, 0.2])
-    q["foot_start_time"] = np.array([0.0, -25.0, -60.0, -25.0])
-    s = _one_decision(cls, math.radians(55), math.radians(80), 3.0, np.zeros(4), 300.0, zone=1, side=1,
-                      quantities=q)
-    foot, pinch, restarted, gusty = s["rudder_cmd"]
-    # positive rudder turns the boat clockwise, toward the wind on side +1: luffing up
-    assert foot < gusty < pinch, s["rudder_cmd"]
-    assert restarted == pytest.approx(foot)
-    np.testing.assert_allclose(s["foot_start_time"], [0.0, -25.0, 0.0, 0.0])
+    heading, mean_from = math.radians(60.0), math.radians(10.0)
+    on, off = (_one_decision(cls, heading, heading, 0.0, np.zeros(1), 300.0, zone=1, side=1,
+                             mean_wind_from=[mean_from], settings=AutopilotSettings(windward_max_wind=v))
+               for v in (10.0, 7.9))
+    assert on["windward"][0] == 1 and off["windward"][0] == 0
+    # the reference-like angles' windward mode: the beat angle, gain DEFAULT_WINDWARD_GAIN; positive rudder
+    # turns clockwise (toward the wind on side +1)
+    wanted = mean_from + LEEWAY_ANGLES.beat_angle[2]
+    # (the step moves the slow mean a little toward the wind first)
+    assert on["rudder_cmd"][0] == pytest.approx(-DEFAULT_WINDWARD_GAIN * (wanted - heading), rel=1e-3)
+    assert off["rudder_cmd"][0] != pytest.approx(on["rudder_cmd"][0])
 
 
 @pytest.mark.parametrize("engine", ["numpy", "taichi"])
@@ -474,9 +475,9 @@ def test_start_gust_knocks_fixed_sails_down_but_not_the_autopilots_sail(ti_cpu):
     assert not (pilot_down & ~unavoidable).any(), np.flatnonzero(pilot_down & ~unavoidable)
 
 
-def test_taichi_matches_numpy_through_a_pinch(ti_cpu):
-    """Both engines, lane by lane, through the change from foot to pinch (0.5 s in) in winds where the
-    pinch angle and time are interpolated between their light and strong values (8 and 12 m/s)."""
+def test_taichi_matches_numpy_under_the_windward_helm(ti_cpu):
+    """Both engines, lane by lane, 1 s into a beat in steady winds below and above windward_max_wind (6, 9, 10.5
+    and 12 m/s: the windward mode's angle, sail and gain interpolated between the polar's speeds)."""
     from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
     speeds = [6.0, 9.0, 10.5, 12.0]
@@ -486,57 +487,40 @@ def test_taichi_matches_numpy_through_a_pinch(ti_cpu):
         e = cls(setup)
         tw = e.wind_at(0.0)
         wind_from = np.arctan2(-tw[:, 1], -tw[:, 0])
-        e.set_polar_angles(REFERENCE_LIKE_ANGLES)
-        e.set("alpha", wind_from + math.radians(84))
-        e.set("vx", 2.5 * np.cos(wind_from + math.radians(95)))
-        e.set("vy", 2.5 * np.sin(wind_from + math.radians(95)))
+        e.set_polar_angles(_varied_angles())
+        e.set("alpha", wind_from + math.radians(50))
+        e.set("vx", 2.0 * np.cos(wind_from + math.radians(70)))
+        e.set("vy", 2.0 * np.sin(wind_from + math.radians(70)))
         e.set_autopilot(True, 800 * np.cos(wind_from), 800 * np.sin(wind_from))
         for name, values in (("wind_est_x", tw[:, 0]), ("wind_est_y", tw[:, 1]), ("wind_mean_x", tw[:, 0]),
-                             ("wind_mean_y", tw[:, 1]), ("wind_gust", np.zeros(4)),
-                             ("foot_start_time", np.full(4, -19.5)), ("zone", np.ones(4, dtype=np.int32))):
+                             ("wind_mean_y", tw[:, 1]), ("zone", np.ones(4, dtype=np.int32))):
             e.set(name, values)
         e.advance(100)
         snaps.append(e.snapshot())
     a, b = snaps
-    for name in ("x", "y", "alpha", "beta", "rudder_cmd", "sail_cmd", "wind_gust", "foot_start_time"):
+    for name in ("x", "y", "alpha", "beta", "rudder_cmd", "sail_cmd"):
         np.testing.assert_allclose(a[name], b[name], rtol=1e-7, atol=1e-9, err_msg=name)
-    assert (a["foot_start_time"] == -19.5).all()  # still the first cycle: every boat is pinching
-    assert (a["zone"] == 1).all()
+    np.testing.assert_array_equal(a["windward"], [1, 1, 0, 0])
+    np.testing.assert_array_equal(b["windward"], [1, 1, 0, 0])
 
 
-def test_pinch_and_foot_gains_to_windward_in_steady_wind(ti_cpu):
-    """Steady 8 m/s, a target 1,000 m dead upwind, the boat on a beat with its wind estimate settled:
-    over 300 s the pinch-and-foot cycle makes far more to windward than the plain beat
-    (measured: +49 m against -13 m)."""
+def test_windward_helm_fetches_beam_targets_in_gusts(ti_cpu):
+    """Gusty 4 / 0.5 / 0.2, 64 boats from the spec's start, each toward a target 300 m away at 90 deg from the
+    wind (where the steady beat's course made good lies): within 900 s more of them arrive under the windward
+    helm than under the PD helm on the steady beat (windward_max_wind=0), which sags to leeward in the shifts."""
     from taichi_sail.engines.taichi_engine import TaichiEnsemble
 
-    gained = {}
-    for label, settings in (("cycle", AutopilotSettings()), ("plain", AutopilotSettings(pinch_max_gust=0.0))):
-        e = TaichiEnsemble(EnsembleSetup.build(1, wind=WindParams(8, 0, 0)), settings=settings)
-        e.set_polar_angles(REFERENCE_LIKE_ANGLES)
-        for name, values in _steady_beat_quantities(1, [0.0]).items():
-            e.set(name, values)
-        e.set("alpha", np.full(1, WIND_FROM + math.radians(80)))
-        e.set_autopilot(True, 1000.0 * math.cos(WIND_FROM), 1000.0 * math.sin(WIND_FROM))
-        e.advance(int(round(300.0 / e.dt)))
-        s = e.snapshot()
-        assert s["status"][0] == RUNNING
-        gained[label] = s["x"][0] * math.cos(WIND_FROM) + s["y"][0] * math.sin(WIND_FROM)
-    assert gained["cycle"] > gained["plain"] + 30.0, gained
-    assert gained["cycle"] > 30.0, gained
-
-
-def test_pinch_cycle_calibration_keeps_the_cycle_only_where_it_gains(ti_cpu):
-    """The reference boat's cycle gains at 8 m/s; a 'cycle' that pinches to 10 deg off the wind (in
-    irons, the boat drifts back) gains nowhere, so the calibration switches it off everywhere."""
-    from taichi_sail.analysis.polar import calibrate_pinch_cycle
-    from taichi_sail.engines.taichi_engine import TaichiEnsemble
-
-    good = calibrate_pinch_cycle([BoatParams()], [REFERENCE_LIKE_ANGLES], TaichiEnsemble)[0]
-    assert good[2] == 1.0, good  # POLAR_WIND_SPEEDS[2] = 8 m/s
-    bad_settings = AutopilotSettings(pinch_angle_light=math.radians(10.0), pinch_angle_strong=math.radians(10.0))
-    bad = calibrate_pinch_cycle([BoatParams()], [REFERENCE_LIKE_ANGLES], TaichiEnsemble, settings=bad_settings)[0]
-    assert bad == (0.0,) * 5, bad
+    angles = dataclasses.replace(REFERENCE_LIKE_ANGLES, windward_angle=(math.radians(35.0),) * 5,
+                                 windward_sail=(math.radians(37.5),) * 5)
+    arrived = {}
+    for label, settings in (("helm", AutopilotSettings()), ("beat", AutopilotSettings(windward_max_wind=0.0))):
+        e = TaichiEnsemble(EnsembleSetup.build(64, wind=WindParams(4.0, 0.5, 0.2), seed=3), settings=settings)
+        e.set_polar_angles(angles)
+        a = WIND_FROM + math.pi / 2
+        e.set_autopilot(True, 300.0 * math.cos(a), 300.0 * math.sin(a))
+        e.advance(int(round(900.0 / e.dt)))
+        arrived[label] = float(np.mean(e.get("status") == ARRIVED))
+    assert arrived["helm"] >= arrived["beat"] + 0.1, arrived
 
 
 def test_every_setting_has_a_range_unit_group_and_doc_and_refuses_values_outside():

@@ -122,7 +122,7 @@ def chunk_task(plan: EnsemblePlan, start: int, stop: int, client_version: str):
 
 
 def angles_task(design, settings, dt: float, engine: str, arch: str, precision: str, client_version: str):
-    """A Dask task: one design's autopilot angles (polar and pinch calibration), computed, not cached."""
+    """A Dask task: one design's autopilot angles (the polar and its windward mode), computed, not cached."""
     _check_client_version(client_version)
 
     def run(threads):

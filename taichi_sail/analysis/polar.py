@@ -13,10 +13,11 @@ Two searches to windward follow the grid, per design and wind speed:
 - the steady beat: the best upwind point of the grid refined on a finer grid around it
   (``BEAT_REFINEMENT``). Close to its best, the steady upwind VMG of this boat changes by about its own
   size per degree of heading, so the coarse grid alone misses it; the autopilot beats at this angle.
-- the windward mode (``WINDWARD_GRID``, optional): the heading held by a soft rudder, a gain on the
-  heading error alone, with no feed-forward and no damping. The boat then does not settle: it bears
-  away, gathers speed and luffs up again in a cycle of its own, and the cycle makes far more to
-  windward than any steady state. These runs are longer, so that the window covers many cycles.
+- the windward mode (``WINDWARD_GRID``): the heading held by a soft rudder, a gain on the heading
+  error alone, with no feed-forward and no damping. The boat then does not settle: it bears away,
+  gathers speed and luffs up again in a cycle of its own, and the cycle makes far more to windward
+  than any steady state. These runs are longer, so that the window covers many cycles. The
+  autopilot beats this way below ``windward_max_wind`` (its windward helm).
 """
 
 from __future__ import annotations
@@ -112,7 +113,7 @@ class Polar:
 
     def autopilot_angles(self, d: int = 0) -> PolarAngles:
         """The autopilot's polar data at POLAR_WIND_SPEEDS (interpolated over this polar's speeds): the steady
-        beat, the best downwind VMG angle, and the sail table."""
+        beat, the best downwind VMG angle, the sail table and, where it was searched, the windward mode."""
         down, _ = self.best_downwind(d)
         twa_deg = np.degrees(self.twa)
         grid = np.arange(0, 181, TABLE_TWA_STEP_DEG)
@@ -127,9 +128,14 @@ class Polar:
         def at_speeds(values):
             return tuple(np.interp(POLAR_WIND_SPEEDS, self.wind_speeds, values))
 
+        windward = {}
+        if self.windward is not None:
+            windward = {"windward_angle": at_speeds(np.abs(self.windward["angle"][d])),
+                        "windward_sail": at_speeds(self.windward["sail"][d]),
+                        "windward_gain": at_speeds(self.windward["gain"][d])}
         return PolarAngles(beat_angle=at_speeds(np.abs(self.beat["angle"][d])), run_angle=at_speeds(np.abs(down)),
                            beat_sail=at_speeds(self.beat["sail"][d]), run_sail=at_speeds(run_sail),
-                           sail=tuple(map(tuple, sail)), beat_course=at_speeds(self.beat["course"][d]))
+                           sail=tuple(map(tuple, sail)), beat_course=at_speeds(self.beat["course"][d]), **windward)
 
 
 def _heading_hold(designs, make_engine, design_of_run, speed_of_run, twa, sail, gain, duration, measure, dt):
@@ -269,68 +275,18 @@ def _cache_dir() -> Path:
     return Path(base) / "polar"
 
 
-CALIBRATION_SETTINGS = ("k_p", "k_d", "heel_limit", "depower_span", "heel_lookahead", "wind_time_constant",
-                        "mean_wind_time_constant",
-                        "foot_angle", "foot_time", "pinch_angle_light", "pinch_angle_strong", "pinch_time_light",
-                        "pinch_time_strong", "pinch_wind_light", "pinch_wind_strong")
+CALIBRATION_SETTINGS = ("k_p", "k_d", "heel_limit")
 """The autopilot settings a design's cached polar data depends on: the heading-hold runs use the
-rudder law and the heel limit, the pinch-and-foot calibration sails the beat with these."""
+rudder law, the sail table the heel limit."""
 
 
 def _cache_key(design: BoatParams, settings: AutopilotSettings, dt: float) -> str:
     payload = json.dumps({"boat": design.as_dict(), "dt": dt,
                           "settings": {name: getattr(settings, name) for name in CALIBRATION_SETTINGS},
                           "grid": [POLAR_WIND_SPEEDS, TWA_DEG, AUTOPILOT_POLAR_GRID, BEAT_REFINEMENT,
-                                   CYCLE_CALIBRATION],
-                          "version": 10}, sort_keys=True)
+                                   AUTOPILOT_WINDWARD_GRID],
+                          "version": 11}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:24]
-
-
-CYCLE_CALIBRATION = {"distance": 900.0, "settle": 100.0, "measure": 500.0, "min_gain": 0.005}
-"""The pinch-and-foot calibration: a target ``distance`` m dead upwind in steady wind, the gain to
-windward measured over ``measure`` s after ``settle`` s; the cycle is used where it makes at
-least ``min_gain`` m/s more than the plain beat."""
-
-
-def calibrate_pinch_cycle(designs: Sequence[BoatParams], angles: Sequence[PolarAngles], make_engine,
-                          settings: AutopilotSettings | None = None, dt: float = DEFAULT_DT) -> list[tuple]:
-    """Per design, the ``PolarAngles.pinch_cycle`` flags at ``POLAR_WIND_SPEEDS``.
-
-    Every (design, wind speed) sails a beat from rest toward a target dead upwind in steady wind,
-    its wind estimate settled (so that the cycle runs from the start), twice: with the cycle and
-    without (two ensemble launches). The cycle parameters are the same for every design, tuned on
-    the reference boat; on other designs it can lose (docs/autopilot.md), so it is kept only where
-    it gains. A capsize counts as no gain.
-    """
-    designs, angles = list(designs), list(angles)
-    # one leg (no tacks); the gust threshold out of the way: the flags alone switch the cycle here
-    settings = dataclasses.replace(settings or AutopilotSettings(), beat_corridor=1e5, pinch_max_gust=10.0)
-    speeds = np.asarray(POLAR_WIND_SPEEDS)
-    n_speeds = len(speeds)
-    boats = [d for d in designs for _ in speeds]
-    winds = [WindParams(mean=float(v), std=0.0, dir_std=0.0) for _ in designs for v in speeds]
-    setup = EnsembleSetup.build(len(boats), boats, winds, seed=0, dt=dt)
-    c = CYCLE_CALIBRATION
-    gained = {}
-    for use in (1.0, 0.0):
-        ens = make_engine(setup)
-        ens.set_autopilot_settings(settings)
-        ens.set_polar_angles([dataclasses.replace(a, pinch_cycle=(use,) * n_speeds) for a in angles])
-        w = ens.wind_at(0.0)
-        wind_from = np.arctan2(-w[:, 1], -w[:, 0])
-        beat = np.concatenate([np.asarray(a.beat_angle, float) for a in angles])
-        ens.set("alpha", wind_from + beat)
-        ens.set_autopilot(True, c["distance"] * np.cos(wind_from), c["distance"] * np.sin(wind_from))
-        for name, values in (("wind_est_x", w[:, 0]), ("wind_est_y", w[:, 1]), ("wind_mean_x", w[:, 0]),
-                             ("wind_mean_y", w[:, 1]), ("wind_gust", np.zeros(len(boats)))):
-            ens.set(name, values)
-        ens.advance(int(round(c["settle"] / dt)))
-        up0 = ens.get("x") * np.cos(wind_from) + ens.get("y") * np.sin(wind_from)
-        ens.advance(int(round(c["measure"] / dt)))
-        up = ens.get("x") * np.cos(wind_from) + ens.get("y") * np.sin(wind_from)
-        gained[use] = np.where(ens.get("status") == RUNNING, (up - up0) / c["measure"], -np.inf)
-    use_cycle = (gained[1.0] >= gained[0.0] + c["min_gain"]).reshape(len(designs), n_speeds)
-    return [tuple(float(u) for u in row) for row in use_cycle]
 
 
 _memory: dict[str, PolarAngles] = {}
@@ -347,6 +303,10 @@ def _angles_from_json(data: dict) -> PolarAngles:
         return tuple(as_tuple(v) for v in value) if isinstance(value, list) else value
 
     return PolarAngles(**{f.name: as_tuple(data[f.name]) for f in dataclasses.fields(PolarAngles)})
+
+AUTOPILOT_WINDWARD_GRID = dict(WINDWARD_GRID, gains=(0.45,))
+"""The autopilot's windward-mode search: ``WINDWARD_GRID`` at the one rudder gain that ``taichi-sail polar``
+finds best at every wind speed for the reference boat (a third of the runs)."""
 
 AUTOPILOT_POLAR_GRID = {"sail_deg": SAIL_DEG, "duration": 240.0, "measure": 120.0}
 """The autopilot's own polar has shorter runs than ``taichi-sail polar`` so that a new design
@@ -380,10 +340,9 @@ def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: Autop
     if missing and compute is not None:
         computed = list(compute(missing))
     elif missing:
-        polar = compute_polar(missing, make_engine, dt=dt, settings=settings, **AUTOPILOT_POLAR_GRID)
-        angles = [polar.autopilot_angles(i) for i in range(len(missing))]
-        cycles = calibrate_pinch_cycle(missing, angles, make_engine, settings=settings, dt=dt)
-        computed = [dataclasses.replace(a, pinch_cycle=cycle) for a, cycle in zip(angles, cycles)]
+        polar = compute_polar(missing, make_engine, dt=dt, settings=settings, windward=AUTOPILOT_WINDWARD_GRID,
+                              **AUTOPILOT_POLAR_GRID)
+        computed = [polar.autopilot_angles(i) for i in range(len(missing))]
     if missing:
         key_of = dict(zip(designs, keys))
         for d, a in zip(missing, computed):
@@ -400,4 +359,4 @@ def autopilot_angles(designs: Sequence[BoatParams], make_engine, settings: Autop
     return [_memory[k] for k in keys]
 
 
-__all__ = ["Polar", "compute_polar", "autopilot_angles", "calibrate_pinch_cycle", "TWA_DEG", "SAIL_DEG"]
+__all__ = ["Polar", "compute_polar", "autopilot_angles", "TWA_DEG", "SAIL_DEG"]

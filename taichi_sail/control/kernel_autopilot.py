@@ -16,13 +16,10 @@ from .settings import (
     BEAT_COLUMN,
     BEAT_SAIL_COLUMN,
     COURSE_COLUMN,
-    CYCLE_COLUMN,
-    GUST_START,
     LEEWAY_MIN_SPEED,
     MODE_HEADING,
     MODE_TARGET,
     N_TABLE_TWA,
-    PINCH_WIND_SPAN_MIN,
     POLAR_WIND_SPEEDS,
     POLAR_WIND_STEP,
     RUN_COLUMN,
@@ -32,6 +29,9 @@ from .settings import (
     TABLE_TWA_STEP_DEG,
     WEAR_CENTRE_SPEED,
     WEAR_DONE,
+    WINDWARD_COLUMN,
+    WINDWARD_GAIN_COLUMN,
+    WINDWARD_SAIL_COLUMN,
     ZONE_BEAT,
     ZONE_DIRECT,
     ZONE_RUN,
@@ -46,7 +46,7 @@ def build_kernel_autopilot() -> dict:
 
     Returns a dict: ``Memory`` and ``Orders`` (struct types), ``step`` (one control step of one boat) and
     the steps it is made of (``apparent_wind``, ``estimate_wind``, ``target_zone``, ``turn_due``,
-    ``direct_heading``, ``pinch_and_foot``, ``sail_command``, ``rudder_command``).
+    ``direct_heading``, ``windward_helm``, ``sail_command``, ``rudder_command``).
     """
     import taichi as ti
 
@@ -59,8 +59,7 @@ def build_kernel_autopilot() -> dict:
     TWA_STEP = math.radians(TABLE_TWA_STEP_DEG)
 
     Memory = ti.types.struct(side=ti.i32, tacks=ti.i32, gybes=ti.i32, zone=ti.i32, wearing=ti.i32,
-                             last_tack_time=float, wind_est=vec2, wind_mean=vec2, foot_start_time=float,
-                             wind_gust=float)
+                             windward=ti.i32, last_tack_time=float, wind_est=vec2, wind_mean=vec2)
     Orders = ti.types.struct(mode=ti.i32, target=vec2, arrival_radius=float, heading_setpoint=float,
                              heading_gain=float, design=ti.i32)
 
@@ -120,18 +119,16 @@ def build_kernel_autopilot() -> dict:
 
     @ti.func
     def estimate_wind(mem, aw, s, dt, settings: ti.template()):
-        """Steps 1 and 1b: the true wind from the wind triangle, filtered; its slow mean; the gust level."""
+        """Step 1: the true wind from the wind triangle, filtered, and its slow mean."""
         tw = rot(aw, s[4]) + vec2(s[2], s[3])
         gain = ti.min(1.0, dt / settings[S["wind_time_constant"]])
         slow = ti.min(1.0, dt / settings[S["mean_wind_time_constant"]])
         if mem.wind_est[0] == 0.0 and mem.wind_est[1] == 0.0:  # no estimate yet (true wind is never 0)
             mem.wind_est = tw
             mem.wind_mean = tw
-            mem.wind_gust = GUST_START
         else:
             mem.wind_est += gain * (tw - mem.wind_est)
             mem.wind_mean += slow * (tw - mem.wind_mean)
-            mem.wind_gust += slow * ((mem.wind_est - mem.wind_mean).norm() / mem.wind_mean.norm() - mem.wind_gust)
         return mem
 
     @ti.func
@@ -192,35 +189,22 @@ def build_kernel_autopilot() -> dict:
         return heading, pinned
 
     @ti.func
-    def pinch_and_foot(heading, zone, wearing, dist, mem, tws, wind_from, t, d, polar: ti.template(),
-                       settings: ti.template()):
-        """Step 3, pinch and foot on a beat in steady wind. Returns (heading rad, the foot's start time s)."""
-        foot_start = mem.foot_start_time
-        cycling = (zone == ZONE_BEAT and wearing == 0
-                   and dist >= settings[S["final_approach"]]
-                   and mem.wind_gust
-                   < settings[S["pinch_max_gust"]] * ti.min(1.0, settings[S["pinch_wind_light"]] / tws)
-                   and polar_angle(d, polar, CYCLE_COLUMN, tws) >= 0.5)
-        if cycling:
-            light, strong = settings[S["pinch_wind_light"]], settings[S["pinch_wind_strong"]]
-            f = ti.min(ti.max((tws - light) / ti.max(strong - light, PINCH_WIND_SPAN_MIN), 0.0), 1.0)
-            t_light = settings[S["pinch_time_light"]]
-            pinch_time = t_light + f * (settings[S["pinch_time_strong"]] - t_light)
-            cycle_phase = t - foot_start
-            if cycle_phase >= settings[S["foot_time"]] + pinch_time:
-                foot_start = t
-                cycle_phase = 0.0
-            if cycle_phase >= settings[S["foot_time"]]:
-                a_light = settings[S["pinch_angle_light"]]
-                heading = wind_from + mem.side * (a_light + f * (settings[S["pinch_angle_strong"]] - a_light))
-            else:
-                heading = wind_from + mem.side * settings[S["foot_angle"]]
-        else:
-            foot_start = t
-        return heading, foot_start
+    def windward_helm(heading, zone, pinned, wearing, dist, side, wind_mean, d, polar: ti.template(),
+                      settings: ti.template()):
+        """Step 3, the windward helm on a beat (or a reach pinned at the beat angle) in a slow mean wind below
+        windward_max_wind: the polar's windward-mode angle (at the mean wind's speed) from the mean wind's
+        direction. Returns (heading rad, 1 if under the windward helm)."""
+        windward = 0
+        mean_speed = wind_mean.norm()
+        if ((zone == ZONE_BEAT or pinned == 1) and wearing == 0 and dist >= settings[S["final_approach"]]
+                and mean_speed < settings[S["windward_max_wind"]]):
+            heading = (ti.atan2(-wind_mean[1], -wind_mean[0])
+                       + side * polar_angle(d, polar, WINDWARD_COLUMN, mean_speed))
+            windward = 1
+        return heading, windward
 
     @ti.func
-    def sail_command(s, aw, zone, pinned, wearing, tws, wind_from, d, polar: ti.template(),
+    def sail_command(s, aw, zone, pinned, wearing, windward, tws, wind_from, d, polar: ti.template(),
                      settings: ti.template(), limits: ti.template()):
         """Step 5: the sail from the polar at the estimated wind, to leeward, eased for heel; rad."""
         twa_h = wrap(s[4] - wind_from)
@@ -229,6 +213,8 @@ def build_kernel_autopilot() -> dict:
             mag = polar_angle(d, polar, BEAT_SAIL_COLUMN, tws)
         elif zone == ZONE_RUN:
             mag = polar_angle(d, polar, RUN_SAIL_COLUMN, tws)
+        if windward == 1:
+            mag = polar_angle(d, polar, WINDWARD_SAIL_COLUMN, tws)
         if (wearing != 0 and ti.abs(twa_h) > PI / 2.0 and tws >= settings[S["wear_centre_wind"]]
                 and vec2(s[2], s[3]).norm() > WEAR_CENTRE_SPEED):
             mag = 0.0  # strong wind: the sail crosses dead downwind on the centre line
@@ -251,10 +237,12 @@ def build_kernel_autopilot() -> dict:
         return trim + share * (along - trim)
 
     @ti.func
-    def rudder_command(s, heading, wearing, orders, settings: ti.template(), limits: ti.template()):
-        """Step 4: leeway feed-forward plus PD on the heading error, the long way round while wearing; a heading
-        hold with its own ``heading_gain`` steers by that gain on the heading error alone (the polar's windward
-        mode). Returns (rudder command rad, the wearing direction, 0 once the wear is done)."""
+    def rudder_command(s, heading, wearing, windward, windward_gain, orders, settings: ti.template(),
+                       limits: ti.template()):
+        """Step 4: leeway feed-forward plus PD on the heading error, the long way round while wearing; the windward
+        helm (``windward_gain`` rad/rad), and a heading hold with its own ``heading_gain``, steer by that gain on
+        the heading error alone (the polar's windward mode). Returns (rudder command rad, the wearing direction,
+        0 once the wear is done)."""
         vel = vec2(s[2], s[3])
         leeway = 0.0
         if vel.norm() > LEEWAY_MIN_SPEED:
@@ -269,6 +257,8 @@ def build_kernel_autopilot() -> dict:
         rudder = leeway - settings[S["k_p"]] * err + settings[S["k_d"]] * s[5]
         if orders.mode == MODE_HEADING and orders.heading_gain > 0.0:
             rudder = -orders.heading_gain * err
+        if windward == 1:
+            rudder = -windward_gain * err
         if wearing != 0:
             # a fast turn heels the boat (the keel's side force): it eases off while the heel runs toward a capsize
             heel = ti.abs(s[6] + settings[S["heel_lookahead"]] * s[7]) - settings[S["heel_limit"]]
@@ -313,9 +303,8 @@ def build_kernel_autopilot() -> dict:
             heading, pinned = direct_heading(bearing, s, vel.norm(), dist, r, lay, beat, wind_from, settings)
         else:
             heading = wind_from + mem.side * angle
-        heading, foot_start = pinch_and_foot(heading, new_zone, mem.wearing, dist, mem, tws, wind_from, t, d, polar,
-                                             settings)
-        mem.foot_start_time = foot_start
+        heading, windward = windward_helm(heading, new_zone, pinned, mem.wearing, dist, mem.side, mem.wind_mean, d,
+                                          polar, settings)
         mem.zone = new_zone
         if mem.wearing == 0 and settings[S["wear_instead_of_tack"]] > 0.5:
             # a big turn whose short way crosses head to wind goes round through downwind
@@ -323,7 +312,9 @@ def build_kernel_autopilot() -> dict:
             twa_now = wrap(s[4] - wind_from)
             if twa_now * (twa_now + short) < 0.0 and ti.abs(short) > PI / 2.0:
                 mem.wearing = -1 if short >= 0.0 else 1
-        sail_cmd = sail_command(s, aw, new_zone, pinned, mem.wearing, tws, wind_from, d, polar, settings, limits)
+        mem.windward = windward if mem.wearing == 0 else 0
+        sail_cmd = sail_command(s, aw, new_zone, pinned, mem.wearing, mem.windward, tws, wind_from, d, polar,
+                                settings, limits)
         return mem, heading, sail_cmd
 
     @ti.func
@@ -335,15 +326,19 @@ def build_kernel_autopilot() -> dict:
         aw = motion_corrected(apparent_wind(wind, s, masthead_height), s, masthead_height)
         mem = estimate_wind(mem, aw, s, dt, settings)
         heading = orders.heading_setpoint
+        mem.windward = 0
+        windward_gain = 0.0
         if orders.mode == MODE_TARGET:
             wind_from = ti.atan2(-mem.wind_est[1], -mem.wind_est[0])
             tws = mem.wind_est.norm()
             mem, heading, sail_cmd = steer_to_target(mem, orders, s, aw, t, tws, wind_from, polar, settings, limits)
-        rudder_cmd, wearing = rudder_command(s, heading, mem.wearing, orders, settings, limits)
+            windward_gain = polar_angle(orders.design, polar, WINDWARD_GAIN_COLUMN, tws)
+        rudder_cmd, wearing = rudder_command(s, heading, mem.wearing, mem.windward, windward_gain, orders, settings,
+                                             limits)
         mem.wearing = wearing
         return mem, rudder_cmd, sail_cmd
 
     return {"Memory": Memory, "Orders": Orders, "step": step, "apparent_wind": apparent_wind,
             "estimate_wind": estimate_wind, "target_zone": target_zone, "turn_due": turn_due,
-            "direct_heading": direct_heading, "pinch_and_foot": pinch_and_foot,
+            "direct_heading": direct_heading, "windward_helm": windward_helm,
             "sail_command": sail_command, "rudder_command": rudder_command, "steer_to_target": steer_to_target}

@@ -36,13 +36,14 @@ Every step, for a boat in MODE_TARGET:
      higher by the shortfall, ``lay + reach_margin - |r|`` (height banked against a header);
      never closer to the wind than A (there the sail is trimmed as on a beat); s follows the
      side the wind is on.
-   Pinch and foot: on a beat (not wearing, beyond ``final_approach``), while the
-   gust level (step 1b) is below ``pinch_max_gust min(1, pinch_wind_light / tws)`` and the
-   design's calibration keeps the cycle at this wind speed (``PolarAngles.pinch_cycle``), the
-   heading is theta + s ``foot_angle`` for ``foot_time``, then theta + s (pinch angle) for the
-   pinch time (``pinch_angle_light`` / ``pinch_time_light`` up to ``pinch_wind_light``, the
-   ``_strong`` values from ``pinch_wind_strong``, linear in between), and again; the clock
-   (``foot_start_time``) restarts whenever the cycle is not running.
+   The windward helm: on a beat, or on a reach pinned at the beat angle (not wearing, beyond
+   ``final_approach``), in a slow mean wind below ``windward_max_wind``, the heading is
+   theta_m + s W, W the polar's windward-mode angle (``PolarAngles.windward_angle``) at the mean
+   wind's speed, from the mean wind's direction, and the rudder a soft gain on the heading error
+   alone (step 4): the boat bears away, gathers speed and luffs up in a cycle of its own that
+   makes far more to windward than any steady state of this boat. Its reference is the slow
+   mean wind, not the estimate, so that the gusts do not jerk the heading the cycle oscillates
+   about.
    A boat leaving a beat or a run keeps its side; re-entering uses it again (no chatter).
    With ``wear_instead_of_tack``, a change of tack, and any turn of over 90 deg whose short
    way crosses head to wind, goes round through downwind (``wearing`` holds the direction).
@@ -50,15 +51,17 @@ Every step, for a boat in MODE_TARGET:
    makes no yaw moment; without it a heading is held only with a large standing error) plus
    PD on the heading error: ``gamma = wrap(course - alpha) - k_p wrap(h - alpha) + k_d alpha_dot``
    (positive gamma turns the boat clockwise; the feed-forward only above LEEWAY_MIN_SPEED).
+   Under the windward helm ``gamma = -g wrap(h - alpha)``, g the polar's ``windward_gain``.
    While wearing, the error is taken the long way round, and the rudder eases off as the
    predicted |heel| ``|beta + heel_lookahead beta_dot|`` runs from ``heel_limit + depower_span``
    to ``heel_limit + 2 depower_span`` (a fast turn heels the boat through the keel's side
    force); clamped.
-5. Sail: while beating or running, the sail that gave the polar's best upwind or downwind
-   VMG; otherwise the polar's sail table, |delta|(wind speed, |true wind angle of the heading|);
-   both read with the estimated true wind; while wearing with the wind abaft the beam in at
-   least ``wear_centre_wind``, faster than WEAR_CENTRE_SPEED, 0 (the centre line: no crash
-   gybe); set to leeward (delta = -sign(twa) |delta|): the trim. Depowering: with the heel to
+5. Sail: under the windward helm, the windward mode's sail; while beating or running, the sail
+   that gave the polar's best upwind or downwind VMG; otherwise the polar's sail table,
+   |delta|(wind speed, |true wind angle of the heading|); all read with the estimated true wind;
+   while wearing with the wind abaft the beam in at least ``wear_centre_wind``, faster than
+   WEAR_CENTRE_SPEED, 0 (the centre line: no crash gybe); set to leeward (delta = -sign(twa) |delta|):
+   the trim. Depowering: with the heel to
    leeward predicted ``heel_lookahead`` ahead, ``h = lee (beta + heel_lookahead beta_dot)`` (lee
    the side the apparent wind at the hull blows toward), the command is
    ``trim + w (along - trim)``, ``w = clip((h - heel_limit) / depower_span, 0, 1)``, where
@@ -83,8 +86,6 @@ from .settings import (
     BEAT_COLUMN,
     BEAT_SAIL_COLUMN,
     COURSE_COLUMN,
-    CYCLE_COLUMN,
-    GUST_START,
     LEEWAY_MIN_SPEED,
     MEMORY_FLOATS,
     MEMORY_INTS,
@@ -92,7 +93,6 @@ from .settings import (
     MODE_MANUAL,
     MODE_TARGET,
     N_TABLE_TWA,
-    PINCH_WIND_SPAN_MIN,
     POLAR_WIND_SPEEDS,
     RUN_COLUMN,
     RUN_SAIL_COLUMN,
@@ -101,6 +101,9 @@ from .settings import (
     TABLE_TWA_STEP_DEG,
     WEAR_CENTRE_SPEED,
     WEAR_DONE,
+    WINDWARD_COLUMN,
+    WINDWARD_GAIN_COLUMN,
+    WINDWARD_SAIL_COLUMN,
     ZONE_BEAT,
     ZONE_DIRECT,
     ZONE_RUN,
@@ -163,7 +166,7 @@ def numpy_autopilot(t, dt: float, running: np.ndarray, instruments: dict, orders
     heading, zone, pinned, at_speed = _choose_heading(q, instruments, orders, t, target, active, tws,
                                                                wind_from, s, polar_rows)
     sail = _sail_command(q, instruments, tws, wind_from, zone, pinned, at_speed, s, polar_rows, sail_max)
-    rudder = _rudder_command(q, instruments, heading, target, orders, s, rudder_max)
+    rudder = _rudder_command(q, instruments, heading, target, orders, s, rudder_max, at_speed(WINDWARD_GAIN_COLUMN))
     rudder_cmd = np.where(active, rudder, rudder_cmd)
     sail_cmd = np.where(active & target, sail, sail_cmd)
     # boats the autopilot does not steer this step keep their memory as it was
@@ -172,7 +175,7 @@ def numpy_autopilot(t, dt: float, running: np.ndarray, instruments: dict, orders
 
 
 def _estimate_wind(q, ins, active, dt, s):
-    """Steps 1 and 1b: the true wind from the wind triangle, filtered; its slow mean; the gust level.
+    """Step 1: the true wind from the wind triangle, filtered, and its slow mean.
     Updates ``q`` for the active boats; returns the estimated true wind speed m/s and the direction it comes
     from, rad."""
     tw_x, tw_y = rotate(ins["apparent_wind_x"], ins["apparent_wind_y"], ins["heading"])
@@ -187,17 +190,12 @@ def _estimate_wind(q, ins, active, dt, s):
     for c, tw_c in (("x", tw_x), ("y", tw_y)):
         mean = q["wind_mean_" + c]
         q["wind_mean_" + c] = np.where(active, np.where(first, tw_c, mean + slow * (tw_c - mean)), mean)
-    # boats not yet measuring have no mean wind (0): kept finite, their gust level is not updated
-    deviation = np.hypot(q["wind_est_x"] - q["wind_mean_x"], q["wind_est_y"] - q["wind_mean_y"]) / np.maximum(
-        np.hypot(q["wind_mean_x"], q["wind_mean_y"]), 1e-12)
-    gust = q["wind_gust"]
-    q["wind_gust"] = np.where(active, np.where(first, GUST_START, gust + slow * (deviation - gust)), gust)
     ex, ey = q["wind_est_x"], q["wind_est_y"]
     return np.hypot(ex, ey), np.arctan2(-ey, -ex)
 
 
 def _choose_heading(q, ins, orders, t, target, active, tws, wind_from, s, table):
-    """Steps 2 and 3: zone, tack and gybe decisions, pinch and foot, the heading wanted.
+    """Steps 2 and 3: zone, tack and gybe decisions, the windward helm, the heading wanted.
     Updates ``q``; returns the heading rad, the zone and whether a reach is pinned at the beat angle, (N,)
     each, and the per-speed reader of the polar table at the estimated wind speed."""
     x, y, alpha = ins["x"], ins["y"], ins["heading"]
@@ -260,7 +258,15 @@ def _choose_heading(q, ins, orders, t, target, active, tws, wind_from, s, table)
     pinned &= new_zone == ZONE_DIRECT
     beat_heading = wind_from + side * angle
     heading = np.where(new_zone == ZONE_DIRECT, direct, beat_heading)
-    heading = _pinch_and_foot(q, heading, t, target, active, new_zone, near, tws, wind_from, side, at_speed, s)
+    # the windward helm: the polar's windward mode, from the slow mean wind
+    mean_speed = np.hypot(q["wind_mean_x"], q["wind_mean_y"])
+    windward = (target & ((new_zone == ZONE_BEAT) | pinned) & (q["wearing"] == 0) & ~near
+                & (mean_speed < s[SETTING_INDEX["windward_max_wind"]]))
+    mean_from = np.arctan2(-q["wind_mean_y"], -q["wind_mean_x"])
+    mean_idx = np.clip(np.searchsorted(speeds, mean_speed) - 1, 0, n - 2)
+    mean_frac = np.clip((mean_speed - speeds[mean_idx]) / (speeds[mean_idx + 1] - speeds[mean_idx]), 0.0, 1.0)
+    w_lo, w_hi = table[rows, WINDWARD_COLUMN + mean_idx], table[rows, WINDWARD_COLUMN + mean_idx + 1]
+    heading = np.where(windward, mean_from + q["tack_side"] * (w_lo + mean_frac * (w_hi - w_lo)), heading)
     heading = np.where(target, heading, orders["heading_setpoint"])
     if s[SETTING_INDEX["wear_instead_of_tack"]] > 0.5:
         # any big turn whose short way crosses head to wind goes round through downwind instead
@@ -270,6 +276,7 @@ def _choose_heading(q, ins, orders, t, target, active, tws, wind_from, s, table)
         crosses = (twa_now * (twa_now + short) < 0.0) & (np.abs(short) > math.pi / 2)
         q["wearing"] = np.where(target & active & (q["wearing"] == 0) & crosses, np.where(short >= 0.0, -1, 1),
                                 q["wearing"])
+    q["windward"] = np.where(windward & (q["wearing"] == 0), 1, 0)
     return heading, new_zone, pinned, at_speed
 
 
@@ -291,34 +298,11 @@ def _direct_heading(ins, bearing, r, near, lay, beat, wind_from, s):
     return np.where(pinned, wind_from + np.where(direct_twa >= 0.0, 1.0, -1.0) * beat, direct), pinned
 
 
-def _pinch_and_foot(q, heading, t, target, active, zone, near, tws, wind_from, side, at_speed, s):
-    """Step 3, pinch and foot on a beat in steady wind: bear away to build speed, luff up to turn it to
-    windward. Updates ``q["foot_start_time"]``; returns the heading, rad, (N,)."""
-    cycling = (target & (zone == ZONE_BEAT) & (q["wearing"] == 0) & ~near
-               & (q["wind_gust"] < s[SETTING_INDEX["pinch_max_gust"]]
-                  * np.minimum(1.0, s[SETTING_INDEX["pinch_wind_light"]] / np.maximum(tws, 1e-9)))
-               & (at_speed(CYCLE_COLUMN) >= 0.5))
-    light, strong = s[SETTING_INDEX["pinch_wind_light"]], s[SETTING_INDEX["pinch_wind_strong"]]
-    f = np.clip((tws - light) / np.maximum(strong - light, PINCH_WIND_SPAN_MIN), 0.0, 1.0)
-
-    def light_to_strong(name):
-        """Setting ``name``'s _light value, moved by f toward its _strong value."""
-        low = s[SETTING_INDEX[name + "_light"]]
-        return low + f * (s[SETTING_INDEX[name + "_strong"]] - low)
-
-    pinch_time, pinch_angle = light_to_strong("pinch_time"), light_to_strong("pinch_angle")
-    foot_time = s[SETTING_INDEX["foot_time"]]
-    restart = ~cycling | (t - q["foot_start_time"] >= foot_time + pinch_time)
-    q["foot_start_time"] = np.where(active & target & restart, t, q["foot_start_time"])
-    pinching = t - q["foot_start_time"] >= foot_time
-    return np.where(cycling, wind_from + side * np.where(pinching, pinch_angle, s[SETTING_INDEX["foot_angle"]]),
-                    heading)
-
-
-def _rudder_command(q, ins, heading, target, orders, s, rudder_max):
-    """Step 4: leeway feed-forward plus PD on the heading error, the long way round while wearing; a heading hold
-    with its own ``heading_gain`` steers by that gain on the heading error alone (the polar's windward mode).
-    Ends a wear that is done (updates ``q``); returns the rudder command, rad."""
+def _rudder_command(q, ins, heading, target, orders, s, rudder_max, windward_gain):
+    """Step 4: leeway feed-forward plus PD on the heading error, the long way round while wearing; the windward
+    helm (``windward_gain``, (N,) rad/rad), and a heading hold with its own ``heading_gain``, steer by that gain
+    on the heading error alone (the polar's windward mode). Ends a wear that is done (updates ``q``); returns the
+    rudder command, rad."""
     alpha, vx, vy = ins["heading"], ins["vx"], ins["vy"]
     speed = np.hypot(vx, vy)
     # feed-forward: a rudder aligned with the flow past the stern (the leeway) makes no yaw moment
@@ -333,6 +317,7 @@ def _rudder_command(q, ins, heading, target, orders, s, rudder_max):
     rudder = leeway - s[SETTING_INDEX["k_p"]] * err + s[SETTING_INDEX["k_d"]] * ins["yaw_rate"]
     gain = orders["heading_gain"]
     rudder = np.where((orders["mode"] == MODE_HEADING) & (gain > 0.0), -gain * err, rudder)
+    rudder = np.where(q["windward"] == 1, -windward_gain * err, rudder)
     # a fast turn heels the boat (the keel's side force): it eases off while the heel runs toward a capsize
     heel = np.abs(ins["heel"] + s[SETTING_INDEX["heel_lookahead"]] * ins["heel_rate"]) - s[SETTING_INDEX["heel_limit"]]
     span = s[SETTING_INDEX["depower_span"]]
@@ -359,6 +344,7 @@ def _sail_command(q, ins, tws, wind_from, zone, pinned, at_speed, s, table, sail
     # pointing as high as the boat goes: trim as on a beat (the max-speed sail sags off to leeward)
     magnitude = np.where((zone == ZONE_BEAT) | pinned, at_speed(BEAT_SAIL_COLUMN),
                          np.where(zone == ZONE_RUN, at_speed(RUN_SAIL_COLUMN), magnitude))
+    magnitude = np.where(q["windward"] == 1, at_speed(WINDWARD_SAIL_COLUMN), magnitude)
     # strong wind: wearing downwind of the beam, the sail goes to the centre line (no crash gybe)
     centre = ((q["wearing"] != 0) & (np.abs(twa_heading) > math.pi / 2)
               & (np.hypot(ins["vx"], ins["vy"]) > WEAR_CENTRE_SPEED)

@@ -39,8 +39,8 @@ def _setting(default: float, low: float, high: float, unit: str, group: str, doc
     return field(default=default, metadata={"range": (low, high), "unit": unit, "group": group, "doc": doc})
 
 
-CORE, TACTICS, PINCH_AND_FOOT = "core control", "tactics", "pinch and foot"
-SETTING_GROUPS = (CORE, TACTICS, PINCH_AND_FOOT)
+CORE, TACTICS = "core control", "tactics"
+SETTING_GROUPS = (CORE, TACTICS)
 """The groups of ``AutopilotSettings``, in the order the docs list them."""
 
 _DEG = math.pi / 180.0
@@ -107,34 +107,16 @@ class AutopilotSettings(RangedFields):
         "knockdown")
     mean_wind_time_constant: float = _setting(
         150.0, 1.0, 1e4, "s", TACTICS,
-        "time constant of the slow mean wind that headers and the gust level are measured from")
+        "time constant of the slow mean wind that headers are measured from and the windward helm steers by")
     wear_centre_wind: float = _setting(
         10.0, 0.0, 100.0, "m/s", TACTICS,
         "in an estimated true wind of at least this the sail goes to the centre line while wearing with the wind "
         "abaft the beam: it crosses dead downwind with the boat instead of slamming across late")
-    # --- pinch and foot: a beat in steady wind that turns momentum to windward ---
-    foot_angle: float = _setting(84.0 * _DEG, 0.1, math.pi, "rad", PINCH_AND_FOOT,
-                                 "true wind angle of the bow while footing (building speed)")
-    foot_time: float = _setting(20.0, 0.0, 600.0, "s", PINCH_AND_FOOT, "how long each foot lasts")
-    pinch_angle_light: float = _setting(48.0 * _DEG, 0.1, math.pi / 2, "rad", PINCH_AND_FOOT,
-                                        "true wind angle of the bow while pinching, at or below pinch_wind_light")
-    pinch_angle_strong: float = _setting(45.0 * _DEG, 0.1, math.pi / 2, "rad", PINCH_AND_FOOT,
-                                         "true wind angle of the bow while pinching, at or above pinch_wind_strong")
-    pinch_time_light: float = _setting(18.0, 0.0, 600.0, "s", PINCH_AND_FOOT,
-                                       "how long each pinch lasts, at or below pinch_wind_light")
-    pinch_time_strong: float = _setting(15.0, 0.0, 600.0, "s", PINCH_AND_FOOT,
-                                        "how long each pinch lasts, at or above pinch_wind_strong")
-    pinch_wind_light: float = _setting(
-        8.0, 0.0, 100.0, "m/s", PINCH_AND_FOOT,
-        "estimated true wind at or below which the _light pinch values hold (linear up to pinch_wind_strong; a "
-        "step if that is not above it)")
-    pinch_wind_strong: float = _setting(12.0, 0.0, 100.0, "m/s", PINCH_AND_FOOT,
-                                        "estimated true wind at or above which the _strong pinch values hold")
-    pinch_max_gust: float = _setting(
-        0.12, 0.0, 10.0, "1", PINCH_AND_FOOT,
-        "the cycle runs only while the gust level is below this times min(1, pinch_wind_light / tws): in gusts "
-        "the plain beat, which plays the shifts, gains more, and in strong wind a gust of the same relative size "
-        "heels the boat more (0: never cycle)")
+    windward_max_wind: float = _setting(
+        10.0, 0.0, 100.0, "m/s", TACTICS,
+        "below this estimated true wind speed a beat, and a reach pinned at the beat angle, is sailed under the "
+        "windward helm (the polar's windward mode: its angle from the slow mean wind, its sail, its soft rudder): "
+        "far more to windward than the steady beat; above it the gusts knock that helm down (0: never)")
 
     @classmethod
     def describe(cls) -> list[dict]:
@@ -165,9 +147,10 @@ class PolarAngles:
     beat_course : (5,) angle, rad, between the wind and the course over ground made good at the
         best upwind VMG: the beat angle plus the leeway. Targets closer to the wind than this
         cannot be fetched; the laylines are drawn with it (default: beat_angle, no leeway).
-    pinch_cycle : (5,) 1.0 where this design's pinch-and-foot cycle was measured to make more to
-        windward in steady wind than its plain beat (``polar.calibrate_pinch_cycle``), else 0.0
-        (default: 1.0, for tests of the control law itself).
+    windward_angle, windward_sail, windward_gain : (5,) the windward mode (``polar.WINDWARD_GRID``): the true
+        wind angle of the heading, rad, the |sail| rad and the rudder gain on the heading error, rad/rad, that
+        made the most to windward under a soft helm in steady wind (defaults: the beat angle, the beat sail,
+        DEFAULT_WINDWARD_GAIN).
     """
 
     beat_angle: tuple
@@ -176,7 +159,9 @@ class PolarAngles:
     beat_sail: tuple = ()
     run_sail: tuple = ()
     beat_course: tuple = ()
-    pinch_cycle: tuple = ()
+    windward_angle: tuple = ()
+    windward_sail: tuple = ()
+    windward_gain: tuple = ()
 
     def as_row(self) -> np.ndarray:
         sail = np.asarray(self.sail, dtype=np.float64)
@@ -186,20 +171,28 @@ class PolarAngles:
         run_sail = np.asarray(self.run_sail, float) if len(self.run_sail) else sail[:, 0] * 0 + math.radians(80)
         beat = np.asarray(self.beat_angle, float)
         course = np.maximum(np.asarray(self.beat_course, float), beat) if len(self.beat_course) else beat
-        cycle = np.asarray(self.pinch_cycle, float) if len(self.pinch_cycle) else np.ones(len(POLAR_WIND_SPEEDS))
+        windward = np.asarray(self.windward_angle, float) if len(self.windward_angle) else beat
+        windward_sail = np.asarray(self.windward_sail, float) if len(self.windward_sail) else beat_sail
+        gain = (np.asarray(self.windward_gain, float) if len(self.windward_gain)
+                else np.full(len(POLAR_WIND_SPEEDS), DEFAULT_WINDWARD_GAIN))
         return np.concatenate([beat, np.asarray(self.run_angle, float), beat_sail, run_sail, sail.ravel(), course,
-                               cycle])
+                               windward, windward_sail, gain])
 
 
 _NW = len(POLAR_WIND_SPEEDS)
 BEAT_COLUMN, RUN_COLUMN, BEAT_SAIL_COLUMN, RUN_SAIL_COLUMN = 0, _NW, 2 * _NW, 3 * _NW
 SAIL_COLUMN = 4 * _NW
 COURSE_COLUMN = SAIL_COLUMN + _NW * N_TABLE_TWA
-CYCLE_COLUMN = COURSE_COLUMN + _NW
-TABLE_WIDTH = CYCLE_COLUMN + _NW
+WINDWARD_COLUMN = COURSE_COLUMN + _NW
+WINDWARD_SAIL_COLUMN = WINDWARD_COLUMN + _NW
+WINDWARD_GAIN_COLUMN = WINDWARD_SAIL_COLUMN + _NW
+TABLE_WIDTH = WINDWARD_GAIN_COLUMN + _NW
 """Columns of a design's row of the polar table (``PolarAngles.as_row``): each per-speed quantity starts at its
 column and runs over POLAR_WIND_SPEEDS; the sail table is (speed, true wind angle) in row-major order."""
 
+
+DEFAULT_WINDWARD_GAIN = 0.45
+"""rad/rad: the windward helm's rudder gain where a polar gives none (tests of the control law itself)."""
 
 DEFAULT_ANGLES = PolarAngles(beat_angle=(math.radians(55.0),) * 5, run_angle=(math.radians(150.0),) * 5)
 """Used only until a polar is computed (tests of the control law itself)."""
@@ -219,17 +212,15 @@ them."""
 ORDER_INTS = ("mode",)
 """What steers a boat, (N,) int: MODE_*."""
 
-MEMORY_FLOATS = ("last_tack_time", "wind_est_x", "wind_est_y", "wind_mean_x", "wind_mean_y", "foot_start_time",
-                 "wind_gust")
+MEMORY_FLOATS = ("last_tack_time", "wind_est_x", "wind_est_y", "wind_mean_x", "wind_mean_y")
 """The autopilot's own state, (N,) floats: the time of the last tack or gybe, s; the filtered true-wind
-estimate and its slow mean, m/s, world frame ((0, 0) until the first measurement); the time the current foot
-of the pinch-and-foot cycle began, s (the time of the last step when no cycle runs); and the gust level
-(dimensionless, GUST_START until the first measurement)."""
+estimate and its slow mean, m/s, world frame ((0, 0) until the first measurement)."""
 
-MEMORY_INTS = ("tack_side", "tacks", "gybes", "zone", "wearing")
+MEMORY_INTS = ("tack_side", "tacks", "gybes", "zone", "wearing", "windward")
 """The autopilot's own state, (N,) int: the side of the wind the course lies on (+1: heading counter-clockwise
 of the direction the wind comes from, -1: clockwise), tacks and gybes made, ZONE_*, and the turn direction
-(+1 counter-clockwise, -1 clockwise, 0 none) while changing tack through downwind."""
+(+1 counter-clockwise, -1 clockwise, 0 none) while changing tack through downwind, and 1 while the last step
+was steered by the windward helm (else 0)."""
 
 RECORD_FLOATS = ("path_length", "max_heel")
 """Kept by the engines' step for the autopilot's runs, (N,) floats: path sailed, m, and the largest |heel|, rad."""
@@ -239,15 +230,6 @@ AUTOPILOT_FLOATS = ORDER_FLOATS + MEMORY_FLOATS + RECORD_FLOATS
 
 AUTOPILOT_INTS = ORDER_INTS + MEMORY_INTS
 """Every per-boat integer of the autopilot, in the engines' storage and kernel order."""
-
-GUST_START = 0.2
-"""The gust level a boat assumes before it has measured any (|wind estimate - mean wind| / |mean wind|,
-low-passed with the mean's time constant): that of a gusty wind, so that no pinch-and-foot cycle starts in
-gusts before the level is known; not higher, since every second before the cycle starts in steady wind is
-lost to windward (docs/autopilot.md has the measured levels)."""
-
-PINCH_WIND_SPAN_MIN = 1e-6
-"""m/s: the least span between pinch_wind_light and pinch_wind_strong the interpolation divides by."""
 
 WEAR_CENTRE_SPEED = 1.5
 """m/s: only a boat faster than this sheets its sail to the centre line while wearing in strong wind; a slower

@@ -260,11 +260,11 @@ def _build_kernels():
                 x: nd1, y: nd1, vx: nd1, vy: nd1, alpha: nd1, alpha_dot: nd1, beta: nd1, beta_dot: nd1,
                 rudder: nd1, sail: nd1, rudder_cmd: nd1, sail_cmd: nd1,
                 status: ndi, stop_time: nd1, start_step: ndi, wind_x: nd1, wind_y: nd1,
-                mode: ndi, tack_side: ndi, tacks: ndi, gybes: ndi, zone: ndi, wearing: ndi,
+                mode: ndi, tack_side: ndi, tacks: ndi, gybes: ndi, zone: ndi, wearing: ndi, windward: ndi,
                 target_x: nd1, target_y: nd1, arrival_radius: nd1, heading_setpoint: nd1, heading_gain: nd1,
                 last_tack_time: nd1,
-                wind_est_x: nd1, wind_est_y: nd1, wind_mean_x: nd1, wind_mean_y: nd1, foot_start_time: nd1,
-                wind_gust: nd1, path_length: nd1, max_heel: nd1,
+                wind_est_x: nd1, wind_est_y: nd1, wind_mean_x: nd1, wind_mean_y: nd1,
+                path_length: nd1, max_heel: nd1,
                 boat: nd2, wind_par: nd2, omega: nd3, phase: nd3, limits: nd1,
                 settings: nd1, polar: nd2, design: ndi,
                 counter: ti.i32, key: ti.u64, wind_offset: ti.i64, wind_period: ti.i64, wind_consts: nd64):
@@ -277,9 +277,9 @@ def _build_kernels():
                                       arrival_radius=arrival_radius[i], heading_setpoint=heading_setpoint[i],
                                       heading_gain=heading_gain[i], design=design[i])
                 mem = ap["Memory"](side=tack_side[i], tacks=tacks[i], gybes=gybes[i], zone=zone[i], wearing=wearing[i],
-                                   last_tack_time=last_tack_time[i], wind_est=vec2(wind_est_x[i], wind_est_y[i]),
-                                   wind_mean=vec2(wind_mean_x[i], wind_mean_y[i]),
-                                   foot_start_time=foot_start_time[i], wind_gust=wind_gust[i])
+                                   windward=windward[i], last_tack_time=last_tack_time[i],
+                                   wind_est=vec2(wind_est_x[i], wind_est_y[i]),
+                                   wind_mean=vec2(wind_mean_x[i], wind_mean_y[i]))
                 path, heel_max = path_length[i], max_heel[i]
                 d = design[i]
                 masthead = boat[d, C["masthead_height"]]
@@ -349,11 +349,10 @@ def _build_kernels():
                 rudder[i], sail[i] = gam, dlt
                 rudder_cmd[i], sail_cmd[i] = gam_cmd, dlt_cmd
                 tack_side[i], tacks[i], gybes[i] = mem.side, mem.tacks, mem.gybes
-                zone[i], wearing[i] = mem.zone, mem.wearing
+                zone[i], wearing[i], windward[i] = mem.zone, mem.wearing, mem.windward
                 last_tack_time[i] = mem.last_tack_time
                 wind_est_x[i], wind_est_y[i] = mem.wind_est[0], mem.wind_est[1]
                 wind_mean_x[i], wind_mean_y[i] = mem.wind_mean[0], mem.wind_mean[1]
-                foot_start_time[i], wind_gust[i] = mem.foot_start_time, mem.wind_gust
                 path_length[i], max_heel[i] = path, heel_max
                 w_now = wind_from_sums(i, wind_par, s0.sum(), s1.sum())
                 wind_x[i], wind_y[i] = w_now[0], w_now[1]
