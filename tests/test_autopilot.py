@@ -13,7 +13,7 @@ from taichi_sail.control.settings import (
     AutopilotSettings,
     PolarAngles,
 )
-from taichi_sail.engines.api import ARRIVED, RUNNING, EnsembleSetup
+from taichi_sail.engines.api import ARRIVED, CAPSIZED, RUNNING, EnsembleSetup
 from taichi_sail.engines.numpy_engine import NumpyEnsemble
 from taichi_sail.model.params import BoatParams, WindParams
 
@@ -292,6 +292,8 @@ def _one_decision(engine_cls, heading, course, speed, r, distance, zone, side, m
     ``wearing`` (-1, 0, +1) a change of tack through downwind under way; ``quantities`` other
     per-boat values to set (name -> array). Returns the snapshot after ``steps`` steps."""
     n = len(r)
+    # mid-manoeuvre, not the start of a run: no start depowering
+    settings = dataclasses.replace(settings or AutopilotSettings(), start_depower_time=0.0)
     e = engine_cls(EnsembleSetup.build(n, wind=WindParams(8, 0, 0)), settings=settings)
     if mean_wind_from is not None:
         w = e.wind_at(0.0)
@@ -473,6 +475,26 @@ def test_start_gust_knocks_fixed_sails_down_but_not_the_autopilots_sail(ti_cpu):
     pilot_down = pilot.get("status") == CAPSIZED
     assert fixed_down.sum() >= unavoidable.sum() + 4, (fixed_down.sum(), unavoidable.sum())
     assert not (pilot_down & ~unavoidable).any(), np.flatnonzero(pilot_down & ~unavoidable)
+
+
+def test_start_depowering_saves_the_boats_the_heel_prediction_loses(ti_cpu):
+    """12 / 1.5 / 0.2 from the spec's start, 2,048 boats toward targets 300 m away in 8 directions: within 5 s,
+    without the start depowering (start_depower_time=0) several boats capsize that the best depowering there is
+    keeps up (the heel rate shows in the prediction only once the boat is heeling over); with it, none."""
+    from taichi_sail.analysis.knockdowns import start_knockdowns
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
+
+    setup = EnsembleSetup.build(2048, wind=WindParams(12.0, 1.5, 0.2), seed=1)
+    unavoidable = start_knockdowns(setup, TaichiEnsemble)
+    a = WIND_FROM + np.repeat(np.radians(np.arange(0.0, 360.0, 45.0)), 256)
+    avoidable = {}
+    for start in (0.0, AutopilotSettings().start_depower_time):
+        e = TaichiEnsemble(setup, settings=AutopilotSettings(start_depower_time=start))
+        e.set_polar_angles(REFERENCE_LIKE_ANGLES)
+        e.set_autopilot(True, 300.0 * np.cos(a), 300.0 * np.sin(a))
+        e.advance(int(round(5.0 / e.dt)))
+        avoidable[start] = int(((e.get("status") == CAPSIZED) & ~unavoidable).sum())
+    assert avoidable[0.0] >= 5 and avoidable[AutopilotSettings().start_depower_time] == 0, avoidable
 
 
 def test_taichi_matches_numpy_under_the_windward_helm(ti_cpu):

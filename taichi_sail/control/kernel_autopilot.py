@@ -230,11 +230,15 @@ def build_kernel_autopilot() -> dict:
         lee = 1.0 if aw[1] >= 0.0 else -1.0  # the apparent wind pushes the sail, and heels the boat, this way
         heel = lee * (s[6] + settings[S["heel_lookahead"]] * s[7])
         share = ti.min(ti.max((heel - settings[S["heel_limit"]]) / settings[S["depower_span"]], 0.0), 1.0)
-        # of the two alignments (pi apart), the one nearer the trim, within the sail's travel
-        e = ti.atan2(aw[1], aw[0]) - trim + PI / 2.0
-        along = trim + e - PI * ti.floor(e / PI) - PI / 2.0
-        along = ti.min(ti.max(along, -limits[LIMIT_SAIL_MAX]), limits[LIMIT_SAIL_MAX])
-        return trim + share * (along - trim)
+        return trim + share * (along_apparent_wind(trim, aw, limits) - trim)
+
+    @ti.func
+    def along_apparent_wind(near, aw, limits: ti.template()):
+        """The sail angle along the apparent wind at the hull ``aw`` (no lift, no drag): of the two alignments
+        (pi apart), the one nearer ``near``, within the sail's travel; rad."""
+        e = ti.atan2(aw[1], aw[0]) - near + PI / 2.0
+        along = near + e - PI * ti.floor(e / PI) - PI / 2.0
+        return ti.min(ti.max(along, -limits[LIMIT_SAIL_MAX]), limits[LIMIT_SAIL_MAX])
 
     @ti.func
     def rudder_command(s, heading, wearing, windward, windward_gain, orders, settings: ti.template(),
@@ -331,7 +335,11 @@ def build_kernel_autopilot() -> dict:
         if orders.mode == MODE_TARGET:
             wind_from = ti.atan2(-mem.wind_est[1], -mem.wind_est[0])
             tws = mem.wind_est.norm()
+            command_in_force = sail_cmd
             mem, heading, sail_cmd = steer_to_target(mem, orders, s, aw, t, tws, wind_from, polar, settings, limits)
+            if t < settings[S["start_depower_time"]]:
+                # the start of a run: no force on the sail until the heel rate shows in the prediction
+                sail_cmd = along_apparent_wind(command_in_force, aw, limits)
             windward_gain = polar_angle(orders.design, polar, WINDWARD_GAIN_COLUMN, tws)
         rudder_cmd, wearing = rudder_command(s, heading, mem.wearing, mem.windward, windward_gain, orders, settings,
                                              limits)

@@ -67,7 +67,9 @@ Every step, for a boat in MODE_TARGET:
    ``trim + w (along - trim)``, ``w = clip((h - heel_limit) / depower_span, 0, 1)``, where
    ``along`` is the angle along the apparent wind at the hull nearer the trim (of the two, pi
    apart), within the sail's travel: there this model's sail has neither lift nor drag, so the
-   force can always be taken off within the slew rate.
+   force can always be taken off within the slew rate. For the first ``start_depower_time`` of a
+   run the command is that angle, nearer the command in force: the spec's start lies at rest with
+   the sail at pi/4, and a gust heels it over before the heel rate shows in the prediction.
 
 MODE_HEADING holds ``heading_setpoint`` with the same rudder law, or with ``-heading_gain
 wrap(h - alpha)`` alone where ``heading_gain`` > 0 (the polar's windward mode), and leaves the
@@ -168,6 +170,9 @@ def numpy_autopilot(t, dt: float, running: np.ndarray, instruments: dict, orders
     sail = _sail_command(q, instruments, tws, wind_from, zone, pinned, at_speed, s, polar_rows, sail_max)
     rudder = _rudder_command(q, instruments, heading, target, orders, s, rudder_max, at_speed(WINDWARD_GAIN_COLUMN))
     rudder_cmd = np.where(active, rudder, rudder_cmd)
+    # the start of a run: the sail along the apparent wind, nearer the command in force, until the heel rate shows
+    starting = np.asarray(t) < s[SETTING_INDEX["start_depower_time"]]
+    sail = np.where(starting, _along_apparent_wind(sail_cmd, instruments, sail_max), sail)
     sail_cmd = np.where(active & target, sail, sail_cmd)
     # boats the autopilot does not steer this step keep their memory as it was
     q = {name: np.where(active, value, memory[name]) for name, value in q.items()}
@@ -359,11 +364,15 @@ def _depowered(trim, ins, s, sail_max):
     """Step 5, depowering: the trim moved toward the angle along the apparent wind at the hull (there the sail
     has neither lift nor drag), by the share the predicted heel to leeward lies beyond ``heel_limit`` over
     ``depower_span``; rad."""
-    aw_x, aw_y = ins["apparent_wind_x"], ins["apparent_wind_y"]
-    lee = np.where(aw_y >= 0.0, 1.0, -1.0)  # the apparent wind pushes the sail, and heels the boat, this way
+    # the apparent wind pushes the sail, and heels the boat, this way
+    lee = np.where(ins["apparent_wind_y"] >= 0.0, 1.0, -1.0)
     heel = lee * (ins["heel"] + s[SETTING_INDEX["heel_lookahead"]] * ins["heel_rate"])
     share = np.clip((heel - s[SETTING_INDEX["heel_limit"]]) / s[SETTING_INDEX["depower_span"]], 0.0, 1.0)
-    # of the two alignments (pi apart), the one nearer the trim, within the sail's travel
-    e = np.arctan2(aw_y, aw_x) - trim + math.pi / 2.0
-    along = np.clip(trim + e - math.pi * np.floor(e / math.pi) - math.pi / 2.0, -sail_max, sail_max)
-    return trim + share * (along - trim)
+    return trim + share * (_along_apparent_wind(trim, ins, sail_max) - trim)
+
+
+def _along_apparent_wind(near, ins, sail_max):
+    """The sail angle along the apparent wind at the hull (no lift, no drag): of the two alignments (pi apart),
+    the one nearer ``near``, within the sail's travel; rad, (N,)."""
+    e = np.arctan2(ins["apparent_wind_y"], ins["apparent_wind_x"]) - near + math.pi / 2.0
+    return np.clip(near + e - math.pi * np.floor(e / math.pi) - math.pi / 2.0, -sail_max, sail_max)

@@ -71,6 +71,11 @@ class AutopilotSettings(RangedFields):
         "from the trim in between")
     heel_lookahead: float = _setting(1.5, 0.0, 10.0, "s", CORE,
                                      "the heel is predicted this far ahead from the heel rate")
+    start_depower_time: float = _setting(
+        1.5, 0.0, 60.0, "s", CORE,
+        "for this long after the start of a run the sail lies along the apparent wind (no force): the spec's start "
+        "lies at rest with the sail at pi/4, and a gust in the first second heels the boat over before the heel "
+        "rate shows in the prediction")
     arrival_radius: float = _setting(10.0, 0.1, 1000.0, "m", CORE, "default arrival radius")
     max_leeway_correction: float = _setting(
         15.0 * _DEG, 0.0, 1.0, "rad", CORE,
