@@ -424,6 +424,24 @@ def test_windward_helm_steers_from_the_mean_wind_below_windward_max_wind(ti_cpu,
 
 
 @pytest.mark.parametrize("engine", ["numpy", "taichi"])
+def test_rudder_eases_off_toward_a_capsize_on_any_turn(ti_cpu, engine):
+    """Bearing away from a beam reach toward a target 135 deg off the wind (not wearing): upright the rudder
+    turns the boat hard (at its stop); with the predicted heel at heel_limit + 1.5 depower_span it is halved
+    (below the stop), and from heel_limit + 2 depower_span it is centred (a fast turn heels the boat through the
+    keel's side force)."""
+    from taichi_sail.engines.taichi_engine import TaichiEnsemble
+
+    cls = NumpyEnsemble if engine == "numpy" else TaichiEnsemble
+    st = AutopilotSettings()
+    heel = np.array([0.0, st.heel_limit + 1.5 * st.depower_span, st.heel_limit + 2.5 * st.depower_span])
+    s = _one_decision(cls, math.radians(90.0), math.radians(90.0), 3.0, np.full(3, math.radians(135.0)), 300.0,
+                      zone=0, side=1, quantities={"beta": heel, "beta_dot": np.zeros(3)})
+    upright, halfway, over = s["rudder_cmd"]
+    assert 0.0 < abs(halfway) < abs(upright) and np.sign(halfway) == np.sign(upright), s["rudder_cmd"]
+    assert over == 0.0, s["rudder_cmd"]
+
+
+@pytest.mark.parametrize("engine", ["numpy", "taichi"])
 def test_heel_running_up_lets_the_sail_go_along_the_apparent_wind(ti_cpu, engine):
     """On a beam reach in steady 8 m/s: upright the sail is at its trim; with the heel to leeward predicted
     (heel + heel_lookahead x heel rate) half a depower_span beyond heel_limit it is halfway from the trim to the

@@ -263,7 +263,7 @@ def build_kernel_autopilot() -> dict:
             rudder = -orders.heading_gain * err
         if windward == 1:
             rudder = -windward_gain * err
-        if wearing != 0:
+        if orders.mode == MODE_TARGET:
             # a fast turn heels the boat (the keel's side force): it eases off while the heel runs toward a capsize
             heel = ti.abs(s[6] + settings[S["heel_lookahead"]] * s[7]) - settings[S["heel_limit"]]
             span = settings[S["depower_span"]]

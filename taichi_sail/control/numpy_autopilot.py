@@ -52,10 +52,10 @@ Every step, for a boat in MODE_TARGET:
    PD on the heading error: ``gamma = wrap(course - alpha) - k_p wrap(h - alpha) + k_d alpha_dot``
    (positive gamma turns the boat clockwise; the feed-forward only above LEEWAY_MIN_SPEED).
    Under the windward helm ``gamma = -g wrap(h - alpha)``, g the polar's ``windward_gain``.
-   While wearing, the error is taken the long way round, and the rudder eases off as the
-   predicted |heel| ``|beta + heel_lookahead beta_dot|`` runs from ``heel_limit + depower_span``
-   to ``heel_limit + 2 depower_span`` (a fast turn heels the boat through the keel's side
-   force); clamped.
+   While wearing, the error is taken the long way round. Toward a target the rudder eases off
+   as the predicted |heel| ``|beta + heel_lookahead beta_dot|`` runs from ``heel_limit +
+   depower_span`` to ``heel_limit + 2 depower_span`` (a fast turn heels the boat through the
+   keel's side force: bearing away onto a reach in a gust, or wearing); clamped.
 5. Sail: under the windward helm, the windward mode's sail; while beating or running, the sail
    that gave the polar's best upwind or downwind VMG; otherwise the polar's sail table,
    |delta|(wind speed, |true wind angle of the heading|); all read with the estimated true wind;
@@ -323,10 +323,11 @@ def _rudder_command(q, ins, heading, target, orders, s, rudder_max, windward_gai
     gain = orders["heading_gain"]
     rudder = np.where((orders["mode"] == MODE_HEADING) & (gain > 0.0), -gain * err, rudder)
     rudder = np.where(q["windward"] == 1, -windward_gain * err, rudder)
-    # a fast turn heels the boat (the keel's side force): it eases off while the heel runs toward a capsize
+    # a fast turn heels the boat (the keel's side force): toward a target it eases off while the heel runs
+    # toward a capsize
     heel = np.abs(ins["heel"] + s[SETTING_INDEX["heel_lookahead"]] * ins["heel_rate"]) - s[SETTING_INDEX["heel_limit"]]
     span = s[SETTING_INDEX["depower_span"]]
-    rudder = np.where(q["wearing"] != 0, rudder * (1.0 - np.clip((heel - span) / span, 0.0, 1.0)), rudder)
+    rudder = np.where(target, rudder * (1.0 - np.clip((heel - span) / span, 0.0, 1.0)), rudder)
     return np.clip(rudder, -rudder_max, rudder_max)
 
 
