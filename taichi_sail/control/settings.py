@@ -119,9 +119,9 @@ class AutopilotSettings(RangedFields):
         "abaft the beam: it crosses dead downwind with the boat instead of slamming across late")
     windward_max_wind: float = _setting(
         10.0, 0.0, 100.0, "m/s", TACTICS,
-        "below this estimated true wind speed a beat, and a reach pinned at the beat angle, is sailed under the "
-        "windward helm (the polar's windward mode: its angle from the slow mean wind, its sail, its soft rudder): "
-        "far more to windward than the steady beat; above it the gusts knock that helm down (0: never)")
+        "below this speed of the slow mean wind a beat, and a reach pinned at the beat angle, is sailed under the "
+        "windward helm (the polar's windward mode: its angle from the mean wind, its sail, its soft rudder): far "
+        "more to windward than the steady beat; above it the helm capsizes more and gains nothing (0: never)")
 
     @classmethod
     def describe(cls) -> list[dict]:
