@@ -9,6 +9,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -193,8 +194,26 @@ def test_estimate_live_against_the_bridge():
     bridge = testing.BridgeProcess("--speedup", "4", "--no-gcs-failsafe", "--seed", "3")
     try:
         proc = _start_live(f"tcp:127.0.0.1:{bridge.tcp_port}", "--duration", "100")
-        time.sleep(25.0)  # about 100 s of simulated sailing
-        out, err = _finish(proc)
+        # about 60 s of simulated sailing; waited for by its own clock, not the wall's: the bridge's first
+        # kernel launch compiles (tens of seconds with an empty Taichi cache) before the simulation runs
+        printed = []
+        reader = threading.Thread(target=lambda: printed.extend(proc.stdout), daemon=True)
+        reader.start()
+        deadline = time.monotonic() + 180.0
+        while time.monotonic() < deadline and proc.poll() is None:
+            sim_times = [json.loads(x).get("t", 0.0) for x in list(printed) if x.startswith("{")]
+            if sim_times and max(sim_times) >= 60.0:
+                break
+            time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=30.0)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        reader.join(timeout=10.0)
+        out, err = "".join(printed), proc.stderr.read()
     finally:
         bridge.stop()
     lines = [json.loads(x) for x in out.splitlines() if x.startswith("{")]
