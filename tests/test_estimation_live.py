@@ -107,11 +107,17 @@ def test_reader_pairs_wind_halves_and_keeps_the_wind_message():
     assert r.reference == (8.0, 90.0)
 
 
+def _default_sigint():
+    """In the child before exec: SIGINT back to its default, so that Python installs its KeyboardInterrupt handler
+    (a child started while the test process ignores SIGINT would inherit the ignoring and never stop)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_live(link, *extra):
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     return subprocess.Popen([sys.executable, "-m", "taichi_sail", "estimate-live", "--link", link, "--json",
                              "--print-every", "0.2", *extra], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env)
+                            stderr=subprocess.PIPE, text=True, env=env, preexec_fn=_default_sigint)
 
 
 def _finish(proc, timeout=20.0):
