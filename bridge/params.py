@@ -115,6 +115,8 @@ RETIRED_PARAMS = {
     **{name: "pinch and foot gave way to the windward helm (AP_WINDWARD_MAX_)" for name in (
         "AP_FOOT_ANGLE", "AP_FOOT_TIME", "AP_PINCH_ANGLE_L", "AP_PINCH_ANGLE_S", "AP_PINCH_TIME_LI",
         "AP_PINCH_TIME_ST", "AP_PINCH_WIND_LI", "AP_PINCH_WIND_ST", "AP_PINCH_MAX_GUS")},
+    "AP_HEADER_MAX_WI": "header tacks hold in every wind: with the sail depowered only from AP_HEEL_LIMIT "
+                        "(83 deg) a wear no longer knocks the boat down",
 }
 """Parameters earlier versions had and wrote to ``--params`` files, with why they went: a file that
 still holds one loads (the value is ignored, with a note on stderr) and loses it on its next rewrite."""

@@ -345,10 +345,6 @@ def test_a_header_makes_the_boat_tack(ti_cpu, engine):
                       mean_wind_from=mean_from)
     np.testing.assert_array_equal(s["tacks"], [1, 0, 0])
     np.testing.assert_array_equal(s["tack_side"], [-1, 1, 1])
-    # in a wind above header_max_wind (here 5 m/s, so 8 m/s is strong) it holds on: a tack risks a knockdown
-    s = _one_decision(cls, math.radians(55), math.radians(80), 3.0, np.zeros(3), 300.0, zone=1, side=1,
-                      mean_wind_from=mean_from, settings=AutopilotSettings(header_max_wind=5.0))
-    np.testing.assert_array_equal(s["tacks"], [0, 0, 0])
 
 
 @pytest.mark.parametrize("engine", ["numpy", "taichi"])

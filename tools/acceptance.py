@@ -227,7 +227,7 @@ def main():
     def make_engine(setup, s=None):
         return TaichiEnsemble(setup, settings=s)
 
-    angles = autopilot_angles([BoatParams()], TaichiEnsemble)[0]
+    angles = autopilot_angles([BoatParams()], TaichiEnsemble, settings=settings)[0]  # heel_limit shapes the polar
     runs = []
     for wind in winds:
         for seed in seeds:

@@ -161,8 +161,7 @@ def build_kernel_autopilot() -> dict:
             header = side * wrap(wind_from - ti.atan2(-wind_mean[1], -wind_mean[0]))
             due = (other >= lay - hyst
                    or dist * ti.sin(other) >= settings[S["beat_corridor"]]
-                   or (header >= settings[S["header_tack"]] * ti.max(1.0, settings[S["header_full_wind"]] / tws)
-                       and tws <= settings[S["header_max_wind"]]))
+                   or header >= settings[S["header_tack"]] * ti.max(1.0, settings[S["header_full_wind"]] / tws))
         elif zone == ZONE_RUN:
             if other < 0.0:
                 other += 2.0 * PI

@@ -24,9 +24,9 @@ Every step, for a boat in MODE_TARGET:
      (drawn with the course, not the heading: a tack on a heading layline falls short by the
      leeway and has to be repeated), or once the target lies ``beat_corridor`` across the
      wind on the other side, ``d sin(-s r) >= beat_corridor``, or once the wind has headed
-     this tack, ``s wrap(theta - theta_m) >= header_tack max(1, header_full_wind / tws)`` with
-     ``tws <= header_max_wind`` (the other tack is then lifted: in shifting wind that is what
-     gains to windward); never sooner than ``min_tack_interval`` after the last one;
+     this tack, ``s wrap(theta - theta_m) >= header_tack max(1, header_full_wind / tws)`` (the
+     other tack is then lifted: in shifting wind that is what gains to windward, in strong wind
+     too); never sooner than ``min_tack_interval`` after the last one;
    - |r| > D (dead downwind sailing is slower than gybing downwind): heading theta + s D,
      gybing on the mirrored layline, ``(-s r) mod 2 pi <= D + hysteresis``; not within
      ``final_approach`` of the target, where it steers straight at it (below);
@@ -243,9 +243,8 @@ def _choose_heading(q, ins, orders, t, target, active, tws, wind_from, s, table)
     # headed: the wind has turned toward the bow, away from its slow mean
     header = side * wrap(wind_from - np.arctan2(-q["wind_mean_y"], -q["wind_mean_x"]))
     on_layline = np.where(new_zone == ZONE_BEAT, (other >= lay - hyst) | (across >= s[SETTING_INDEX["beat_corridor"]])
-                          | ((header >= s[SETTING_INDEX["header_tack"]]
-                              * np.maximum(1.0, s[SETTING_INDEX["header_full_wind"]] / tws))
-                             & (tws <= s[SETTING_INDEX["header_max_wind"]])),
+                          | (header >= s[SETTING_INDEX["header_tack"]]
+                             * np.maximum(1.0, s[SETTING_INDEX["header_full_wind"]] / tws)),
                           np.mod(other, 2.0 * math.pi) <= angle + hyst)
     turn = target & (new_zone != ZONE_DIRECT) & may_turn & on_layline & ~entering
     side = np.where(turn, -side, side)

@@ -63,8 +63,10 @@ class AutopilotSettings(RangedFields):
     tack_hysteresis: float = _setting(3.0 * _DEG, 0.0, 0.5, "rad", CORE,
                                       "how far past a layline before tacking or gybing")
     min_tack_interval: float = _setting(15.0, 0.0, 600.0, "s", CORE, "least time between two tacks or gybes")
-    heel_limit: float = _setting(55.0 * _DEG, 0.0, math.pi / 2, "rad", CORE,
-                                 "predicted heel to leeward above which the sail is depowered")
+    heel_limit: float = _setting(
+        83.0 * _DEG, 0.0, math.pi / 2, "rad", CORE,
+        "predicted heel to leeward above which the sail is depowered: only a capsize in the making, since every "
+        "easing of the sail on a beat or a reach costs height")
     depower_span: float = _setting(
         15.0 * _DEG, 0.01, math.pi / 2, "rad", CORE,
         "predicted heel beyond heel_limit at which the sail lies along the apparent wind (no force); linear "
@@ -101,15 +103,12 @@ class AutopilotSettings(RangedFields):
     header_tack: float = _setting(
         10.0 * _DEG, 0.01, math.pi, "rad", TACTICS,
         "while beating, also tack once the wind has headed this tack by this much from its slow mean (in a true "
-        "wind of at least header_full_wind; pi: never); in shifting wind the lifted tack gains to windward")
+        "wind of at least header_full_wind; pi: never); in shifting wind the lifted tack gains to windward, in "
+        "strong wind too")
     header_full_wind: float = _setting(
         8.0, 0.1, 100.0, "m/s", TACTICS,
         "below this estimated true wind speed the header needed grows as header_tack header_full_wind / tws: a "
         "slower boat gains less from a shift, and a tack costs it as much")
-    header_max_wind: float = _setting(
-        10.0, 0.0, 100.0, "m/s", TACTICS,
-        "above this estimated true wind speed no tacks on headers: in strong wind every change of tack risks a "
-        "knockdown")
     mean_wind_time_constant: float = _setting(
         150.0, 1.0, 1e4, "s", TACTICS,
         "time constant of the slow mean wind that headers are measured from and the windward helm steers by")
