@@ -6,7 +6,8 @@ Usage: .venv/bin/python tools/acceptance.py [--wind 8] [--wind 12 ...] [--seeds 
 
 ``--wind`` takes a preset, 4, 8 or 12 (``WIND_PRESETS``: the mean with the speed and direction spread
 that go with it), or MEAN,STD,DIR_STD (m/s, m/s, rad); it may be repeated (default: 8). ``--setting``
-overrides an AutopilotSettings field (SI units), e.g. ``--setting header_tack=3.1416`` turns header tacks off.
+overrides an AutopilotSettings field (SI units), e.g. ``--setting header_tack=3.1416`` turns header tacks off;
+the autopilot's polar is computed with the same settings (``heel_limit`` shapes its sail table).
 
 Prints, per wind and direction (all seeds together; the spread over seeds in brackets where more than one
 is run): the share arrived by 1,800 s and by the end, capsized, knocked down at the start, still sailing at
