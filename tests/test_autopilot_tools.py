@@ -38,12 +38,20 @@ def test_acceptance_run_summary_and_table(ti_cpu):
     downwind = table[((8.0, 1.0, 0.2), 180)]["summary"]
     assert downwind["boats"] == 6 and downwind["arrived"] == 100.0  # 300 m downwind within 120 s
     assert table[((8.0, 1.0, 0.2), 0)]["summary"]["arrived"] == 0.0
+    assert downwind["arrived_standing"] == 100.0  # none is knocked down at the start in 8 m/s
     for row in table.values():
         s = row["summary"]
         assert s["arrived"] + s["capsized"] + s["start_knockdown"] + s["running"] == pytest.approx(100.0)
     lines = acc.format_table(table, 120.0, markdown=True).splitlines()
     assert len(lines) == 4 and lines[0].startswith("| wind |") and "[" in lines[2]  # a range over the seeds
     assert np.isfinite(downwind["median_time"])
+
+
+def test_arrivals_of_those_standing_leave_the_start_knockdowns_out():
+    acc = _tool("acceptance")
+    outcomes = {"start_knockdown": [True, False, False, False], "arrived_early": [False, True, True, False]}
+    assert acc.arrived_of_those_standing(outcomes) == pytest.approx(200.0 / 3.0)
+    assert math.isnan(acc.arrived_of_those_standing({"start_knockdown": [True], "arrived_early": [False]}))
 
 
 @pytest.mark.parametrize("args", [["--wind", "7"], ["--seeds", "1,x"], ["--setting", "nope=1"],

@@ -11,10 +11,11 @@ the autopilot's polar is computed with the same settings (``heel_limit`` shapes 
 
 Prints, per wind and direction (all seeds together; the spread over seeds in brackets where more than one
 is run): the share arrived by 1,800 s and by the end, capsized, knocked down at the start, still sailing at
-the end, the median arrival time, the median number of tacks, and the mean VMG toward the target. A boat
-"knocked down at the start" capsizes even in the run with the best depowering there is from t = 0
+the end, the share of the boats the start left standing that arrived by 1,800 s, the median arrival time,
+the median number of tacks, and the mean VMG toward the target. A boat "knocked down at the start" capsizes
+even in the run with the best depowering there is from t = 0
 (``taichi_sail.analysis.knockdowns.start_knockdowns``): no control could have kept it up, and it is counted
-apart from the capsizes.
+apart from the capsizes and, in "of those standing", from the boats that had a chance to arrive.
 
 The directions are measured from the wind's long-run mean direction: the mean over all boats and over the
 whole run. Not from the mean at t = 0: the wind model's phases phi_k = 2 pi r2 / r1 are not uniform (small
@@ -150,6 +151,13 @@ def run_one(wind: WindParams, seed: int, boats: int, duration: float, directions
     return out
 
 
+def arrived_of_those_standing(outcomes: dict) -> float:
+    """% of the boats not knocked down at the start that arrived by EARLY (nan if none stood)."""
+    standing = ~np.asarray(outcomes["start_knockdown"], dtype=bool)
+    arrived = np.asarray(outcomes["arrived_early"], dtype=bool)
+    return float(arrived[standing].mean()) * 100.0 if standing.any() else float("nan")
+
+
 def summarize(runs: list[dict]) -> dict:
     """Per (wind, direction): pooled shares (%), median arrival time s, median tacks, mean VMG m/s, and the
     per-seed values of each share (for the spread)."""
@@ -159,7 +167,7 @@ def summarize(runs: list[dict]) -> dict:
             row = table.setdefault((tuple(run["wind"]), int(deg)), {"seeds": [], "pooled": {}})
             row["seeds"].append({key: float(np.mean(r[key])) * 100.0 for key in
                                  ("arrived_early", "arrived", "capsized", "start_knockdown", "running")}
-                                | {"vmg": float(np.mean(r["vmg"]))})
+                                | {"arrived_standing": arrived_of_those_standing(r), "vmg": float(np.mean(r["vmg"]))})
             for key, values in r.items():
                 row["pooled"].setdefault(key, []).extend(values)
     for row in table.values():
@@ -167,6 +175,7 @@ def summarize(runs: list[dict]) -> dict:
         times = np.asarray(p["stop_time"], dtype=float)
         row["summary"] = {key: float(np.mean(p[key])) * 100.0 for key in
                           ("arrived_early", "arrived", "capsized", "start_knockdown", "running")}
+        row["summary"]["arrived_standing"] = arrived_of_those_standing(p)
         row["summary"]["median_time"] = float(np.nanmedian(times)) if np.isfinite(times).any() else float("nan")
         row["summary"]["tacks"] = float(np.median(p["tacks"]))
         row["summary"]["vmg"] = float(np.mean(p["vmg"]))
@@ -177,7 +186,8 @@ def summarize(runs: list[dict]) -> dict:
 def format_table(table: dict, duration: float, markdown: bool) -> str:
     """The summary as text (or a markdown table): one row per wind and direction."""
     head = ["wind", "dir deg", "boats", f"arrived by {EARLY:.0f} s %", f"by {duration:.0f} s %", "capsized %",
-            "start knockdowns %", "still sailing %", "median time s", "tacks", "VMG m/s"]
+            "start knockdowns %", "still sailing %", f"of those standing, by {EARLY:.0f} s %", "median time s",
+            "tacks", "VMG m/s"]
     lines = []
     if markdown:
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -195,7 +205,7 @@ def format_table(table: dict, duration: float, markdown: bool) -> str:
         s = row["summary"]
         cells = [f"{wind[0]:g} / {wind[1]:g} / {wind[2]:g}", str(deg), str(s["boats"]), cell(row, "arrived_early"),
                  cell(row, "arrived"), cell(row, "capsized"), cell(row, "start_knockdown"), cell(row, "running"),
-                 f"{s['median_time']:.0f}", f"{s['tacks']:.0f}", cell(row, "vmg", 3)]
+                 cell(row, "arrived_standing"), f"{s['median_time']:.0f}", f"{s['tacks']:.0f}", cell(row, "vmg", 3)]
         lines.append(("| " + " | ".join(cells) + " |") if markdown else "  ".join(cells))
     return "\n".join(lines)
 

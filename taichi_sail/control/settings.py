@@ -58,8 +58,10 @@ class AutopilotSettings(RangedFields):
     # --- core control: the wind estimate, the steering and sail laws, arrival ---
     k_p: float = _setting(1.2, 0.0, 20.0, "rad/rad", CORE, "rudder per heading error")
     k_d: float = _setting(2.0, 0.0, 50.0, "rad/(rad/s)", CORE, "rudder per yaw rate")
-    wind_time_constant: float = _setting(5.0, 0.01, 600.0, "s", CORE,
-                                         "low-pass time constant of the true-wind estimate")
+    wind_time_constant: float = _setting(
+        0.5, 0.01, 600.0, "s", CORE,
+        "low-pass time constant of the true-wind estimate: short, for the heading on a beat follows the wind's "
+        "shifts from it (the simulated vane is exact; raise it for a noisy one)")
     tack_hysteresis: float = _setting(3.0 * _DEG, 0.0, 0.5, "rad", CORE,
                                       "how far past a layline before tacking or gybing")
     min_tack_interval: float = _setting(15.0, 0.0, 600.0, "s", CORE, "least time between two tacks or gybes")
