@@ -158,6 +158,13 @@ def arrived_of_those_standing(outcomes: dict) -> float:
     return float(arrived[standing].mean()) * 100.0 if standing.any() else float("nan")
 
 
+def shares(outcomes: dict) -> dict:
+    """The outcome shares (%), the arrivals of those standing (%) and the mean VMG (m/s) of a set of boats."""
+    out = {key: float(np.mean(outcomes[key])) * 100.0 for key in
+           ("arrived_early", "arrived", "capsized", "start_knockdown", "running")}
+    return out | {"arrived_standing": arrived_of_those_standing(outcomes), "vmg": float(np.mean(outcomes["vmg"]))}
+
+
 def summarize(runs: list[dict]) -> dict:
     """Per (wind, direction): pooled shares (%), median arrival time s, median tacks, mean VMG m/s, and the
     per-seed values of each share (for the spread)."""
@@ -165,20 +172,15 @@ def summarize(runs: list[dict]) -> dict:
     for run in runs:
         for deg, r in run["directions"].items():
             row = table.setdefault((tuple(run["wind"]), int(deg)), {"seeds": [], "pooled": {}})
-            row["seeds"].append({key: float(np.mean(r[key])) * 100.0 for key in
-                                 ("arrived_early", "arrived", "capsized", "start_knockdown", "running")}
-                                | {"arrived_standing": arrived_of_those_standing(r), "vmg": float(np.mean(r["vmg"]))})
+            row["seeds"].append(shares(r))
             for key, values in r.items():
                 row["pooled"].setdefault(key, []).extend(values)
     for row in table.values():
         p = row["pooled"]
         times = np.asarray(p["stop_time"], dtype=float)
-        row["summary"] = {key: float(np.mean(p[key])) * 100.0 for key in
-                          ("arrived_early", "arrived", "capsized", "start_knockdown", "running")}
-        row["summary"]["arrived_standing"] = arrived_of_those_standing(p)
+        row["summary"] = shares(p)
         row["summary"]["median_time"] = float(np.nanmedian(times)) if np.isfinite(times).any() else float("nan")
         row["summary"]["tacks"] = float(np.median(p["tacks"]))
-        row["summary"]["vmg"] = float(np.mean(p["vmg"]))
         row["summary"]["boats"] = len(p["arrived"])
     return table
 
