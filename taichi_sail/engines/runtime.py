@@ -23,6 +23,9 @@ PRECISIONS = ("f64", "f32")
 F64_ARCHS = ("cpu", "cuda")
 """Backends with 64-bit sin, cos, exp, log and atan2. Vulkan's SPIR-V (GLSL.std.450) has 64-bit arithmetic and
 sqrt but none of those; Metal has no 64-bit floats at all. The kernels need them, so f64 runs on these only."""
+CPU_BLOCK_BOATS = 8
+"""Boats per block of a parallel loop on the CPU: small enough that a launch of 16 boats uses two cores, large
+enough that a 100,000-boat launch of one step is as fast as with Taichi's own 512 (docs/scale.md)."""
 
 _current: dict[str, Any] | None = None
 generation = 0
@@ -91,6 +94,11 @@ def init(arch: str = "cpu", precision: str = "f64", fallback_to_cpu: bool = Fals
         # the CPU and on Vulkan, with the same numbers bit for bit (docs/scale.md, "Compile time")
         kwargs = dict(default_fp=fp, default_ip=ti.i32, log_level=ti.WARN, offline_cache=True, fast_math=False,
                       advanced_optimization=False)
+        if chosen == "cpu":
+            # Taichi's CPU backend otherwise cuts a parallel loop into one block per thread of at least 512
+            # boats, so that a launch of fewer than 1,024 boats (most of a polar's) runs on one core; blocks of
+            # CPU_BLOCK_BOATS instead (docs/scale.md, "Threads on the CPU")
+            kwargs.update(make_cpu_multithreading_loop=False, default_cpu_block_dim=CPU_BLOCK_BOATS)
         if cpu_threads is not None:
             kwargs["cpu_max_num_threads"] = cpu_threads
         if _current is not None:
