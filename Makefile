@@ -75,6 +75,7 @@ docs-results: $(STAMP)
 	cp runs/bench/bench.json $(RESULTS)/bench.json
 	$(VENV)/bin/taichi-sail bench --polar --no-progress --out runs/bench-polar
 	cp runs/bench-polar/bench_polar.json $(RESULTS)/bench_polar.json
+	$(PY) tools/cpu_blocks.py --json $(RESULTS)/cpu_blocks.json
 	$(PY) tools/env_throughput.py --sizes 1,1000,10000,100000 --repeats 5 --sync-max 1000 \
 	  --out $(RESULTS)/env_throughput.json
 	$(PY) tools/env_throughput.py --sizes 10000 --steps 3 --repeats 2 --sync-max 10000 \

@@ -229,3 +229,17 @@ def test_a_sweep_set_up_needs_its_winds_per_design():
     with pytest.raises(ParameterError, match="realizations"):
         build_setup(4, designs, WindParams(), seed=0)
     assert build_setup(4, designs, WindParams(), seed=0, realizations=2).n_boats == 4
+
+
+def test_the_cpu_backend_shares_a_small_launch_between_the_cores(ti_cpu):
+    """Taichi's default gives each thread one block of at least 512 boats, so a polar's launches of a few hundred
+    boats ran on one core (tools/cpu_blocks.py measures it); the runtime asks for blocks of CPU_BLOCK_BOATS."""
+    import taichi as ti
+
+    from taichi_sail.engines import runtime
+
+    if ti_cpu["arch"] != "cpu":
+        pytest.skip(f"the tests run on {ti_cpu['arch']}")
+    config = ti.lang.impl.current_cfg()
+    assert config.make_cpu_multithreading_loop is False
+    assert config.default_cpu_block_dim == runtime.CPU_BLOCK_BOATS == 8

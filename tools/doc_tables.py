@@ -284,6 +284,12 @@ def vector_limits_table(data: dict) -> str:
     return _tool("vector_limits").markdown(data)
 
 
+@renderer("cpu-blocks")
+def cpu_blocks_table(data: dict) -> str:
+    """tools/cpu_blocks.py: how the CPU backend splits a launch's boats between the cores."""
+    return _tool("cpu_blocks").markdown(data)
+
+
 def documents(root: Path = ROOT) -> list[Path]:
     return sorted({p for pattern in DOCUMENTS for p in root.glob(pattern)})
 
