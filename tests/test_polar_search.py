@@ -164,22 +164,23 @@ def test_the_windward_search_of_angle_and_sail_finds_the_grid_best_of_a_ridge(mo
     assert sum(calls) < 0.8 * n_full, (sum(calls), n_full)
 
 
-def test_the_steady_beat_centre_is_chosen_from_longer_runs_at_the_grid_best_sails(monkeypatch):
-    seen = []
-
+def test_the_steady_beat_centre_is_looked_for_from_its_angle_off_the_wind_to_the_beam(monkeypatch):
+    """A run closer to the wind than ``from_deg`` that comes out best by luck does not set the centre."""
     def heading_hold(designs, make_engine, d_i, speed, twa, sail, gain, duration, measure, dt, work=None):
-        seen.append((duration, measure, np.round(np.degrees(twa)).tolist(), np.round(np.degrees(sail)).tolist()))
-        return {"upwind": np.cos(twa) * 0.1, "speed": np.ones(len(d_i)), "course": twa,
-                "heel": np.zeros(len(d_i)), "ok": np.ones(len(d_i), dtype=bool)}
+        upwind = np.where(np.abs(twa) < np.radians(20.0), 0.5, 0.1 * np.cos(np.abs(twa) - np.radians(60.0)))
+        return {"upwind": upwind, "speed": np.ones(len(d_i)), "course": np.abs(twa), "heel": np.zeros(len(d_i)),
+                "ok": np.ones(len(d_i), dtype=bool)}
+
+    centres = []
+
+    def steady_beat(designs, make_engine, speeds, centre_twa, centre_sail, dt, r, work=None):
+        centres.append(np.degrees(centre_twa))
+        return {key: np.zeros((1, len(speeds))) for key in ("angle", "sail", "vmg", "course")}
 
     monkeypatch.setattr(P, "_heading_hold", heading_hold)
-    twa = np.radians(np.arange(0, 181, 15.0))
-    sails = np.radians(np.arange(0, 91, 5.0))
-    kup = np.arange(twa.size)[None, None, :] % len(sails)
-    up, sail = P._longer_upwind_runs([BoatParams()], None, np.array([8.0]), twa, sails, kup,
-                                     {"duration": 240.0, "measure": 120.0, "from_deg": 30.0}, 0.05, None)
-    ((duration, measure, headings, sails_run),) = seen
-    assert (duration, measure) == (240.0, 120.0) and headings == [30.0, 45.0, 60.0, 75.0, 90.0]
-    assert sails_run == [10.0, 15.0, 20.0, 25.0, 30.0]  # each heading's best upwind sail of the grid
-    assert np.isneginf(up[0, 0, :2]).all() and np.isneginf(up[0, 0, 7:]).all() and np.isfinite(up[0, 0, 2:7]).all()
-    np.testing.assert_array_equal(sail, sails[kup])
+    monkeypatch.setattr(P, "_steady_beat", steady_beat)
+    for centre in (None, {"from_deg": 30.0}):
+        P.compute_polar([BoatParams()], None, wind_speeds=(8.0,), twa_deg=tuple(range(0, 181, 15)),
+                        sail_deg=(20.0, 40.0), beat_centre=centre)
+    (everywhere,), (from_30,) = centres
+    assert everywhere[0] < 20.0 and from_30[0] == pytest.approx(60.0)

@@ -1,8 +1,8 @@
 """The autopilot's polar by its method (``polar.AUTOPILOT_METHOD``) against the previous one, per design: how far
 each of the autopilot's angles moved, and the boat-steps each took.
 
-Usage: .venv/bin/python tools/polar_methods.py [--lengths 5:12:8] [--reference-cache DIR] [--json FILE]
-       [--markdown FILE]
+Usage: .venv/bin/python tools/polar_methods.py [--lengths 5:12:8] [--reference-cache DIR] [--spread SECONDS]
+       [--json FILE] [--markdown FILE]
 
 The previous method is ``taichi_sail.runners.bench_polar.REFERENCE`` (the full grid at 0.02 s, 240 s runs, the
 windward mode at every speed), computed here, or read from ``--reference-cache``, the polar cache
@@ -11,6 +11,10 @@ the reference boat with the hull lengths of ``--lengths`` (START:STOP:COUNT, the
 The windward mode's angles are compared at the speeds whose row the windward helm reads (``windward_speeds``);
 the sail table apart from 70 deg on (where this boat holds a steady course) and below it (where it oscillates
 and sails only while turning).
+
+``--spread S`` also computes the previous method with every run S seconds longer, measured over a window of the
+same length ending S seconds later, and gives how far its angles moved from the previous method's own: how well
+the previous method's angles are defined at all (a boat that has settled makes the same speed in both windows).
 """
 
 import argparse
@@ -60,16 +64,18 @@ def differences(new, old, read_rows) -> dict:
 
 
 def markdown(rows: list[dict]) -> str:
-    head = ["length m", "beat", "beat sail", "course", "run", "run sail", "windward", "windward sail",
-            "sail table from 70 deg: max, moved", "below 70 deg: max, moved", "boat-steps, M: method / previous"]
+    spread = any("what" in r for r in rows)
+    head = (["compared to the previous method"] if spread else []) + [
+        "length m", "beat", "beat sail", "course", "run", "run sail", "windward", "windward sail",
+        "sail table from 70 deg: max, moved", "below 70 deg: max, moved", "boat-steps, M: method / previous"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         d = r["max_change_deg"]
-        cells = [f"{r['length']:g}"] + [f"{d[n]:.1f}" for n in PER_SPEED]
+        cells = ([r["what"]] if spread else []) + [f"{r['length']:g}"] + [f"{d[n]:.1f}" for n in PER_SPEED]
         cells.append(f"{d['sail_table_steady_max']:.0f}, {d['sail_table_steady_moved']} of "
                      f"{d['sail_table_steady_entries']}")
         cells.append(f"{d['sail_table_rest_max']:.0f}, {d['sail_table_rest_moved']} of {d['sail_table_rest_entries']}")
-        ref = "-" if r["reference_boat_steps"] is None else f"{r['reference_boat_steps'] / 1e6:.1f}"
+        ref = "-" if r.get("reference_boat_steps") is None else f"{r['reference_boat_steps'] / 1e6:.1f}"
         cells.append(f"{r['boat_steps'] / 1e6:.2f} / {ref}")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -79,6 +85,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--lengths", default="5:12:8", help="hull lengths START:STOP:COUNT, m (default 5:12:8)")
     ap.add_argument("--reference-cache", metavar="DIR", help="the previous version's polar cache for these designs")
+    ap.add_argument("--spread", type=float, metavar="SECONDS",
+                    help="also the previous method with its runs and their window SECONDS longer, against itself")
     ap.add_argument("--json", help="write the comparison here")
     ap.add_argument("--markdown", help="write the table here")
     args = ap.parse_args(argv)
@@ -97,19 +105,35 @@ def main(argv=None) -> int:
     with progress.phase(f"the autopilot's polar of {len(designs)} designs by its method") as ph:
         new = P.autopilot_polar(designs, make, progress=ph.update)
     reference_steps = None
+    if args.spread is not None and args.spread <= 0:
+        ap.error(f"--spread: {args.spread:g}; expected a positive number of seconds")
+
+    def previous_method(later: float = 0.0):
+        r = REFERENCE
+        what = "by the previous method" + (f", its runs {later:g} s longer" if later else "")
+        with progress.phase(f"the autopilot's polar of {len(designs)} designs {what}") as ph:
+            ref = P.compute_polar(designs, make, dt=r["dt"], duration=r["duration"] + later, measure=r["measure"],
+                                  windward=dict(P.WINDWARD_GRID, gains=r["windward_gains"], duration=
+                                                P.WINDWARD_GRID["duration"] + later),
+                                  beat=dict(P.BEAT_REFINEMENT, duration=P.BEAT_REFINEMENT["duration"] + later),
+                                  progress=ph.update)
+        return [ref.autopilot_angles(i) for i in range(len(designs))], ref.boat_steps / len(designs)
+
     if args.reference_cache:
         old = reference_from_cache(args.reference_cache, designs)
     else:
-        r = REFERENCE
-        with progress.phase(f"the autopilot's polar of {len(designs)} designs by the previous method") as ph:
-            ref = P.compute_polar(designs, make, dt=r["dt"], duration=r["duration"], measure=r["measure"],
-                                  windward=dict(P.WINDWARD_GRID, gains=r["windward_gains"]), progress=ph.update)
-        old = [ref.autopilot_angles(i) for i in range(len(designs))]
-        reference_steps = ref.boat_steps / len(designs)
+        old, reference_steps = previous_method()
     read_rows = np.isin(POLAR_WIND_SPEEDS, P.windward_speeds(AutopilotSettings()))
     rows = [{"length": d.length, "max_change_deg": differences(new.autopilot_angles(i), old[i], read_rows),
              "boat_steps": new.boat_steps / len(designs), "reference_boat_steps": reference_steps}
             for i, d in enumerate(designs)]
+    if args.spread:
+        later, later_steps = previous_method(args.spread)
+        for r in rows:
+            r["what"] = "this method"
+        rows += [{"what": f"itself, runs {args.spread:g} s longer", "length": d.length,
+                  "max_change_deg": differences(later[i], old[i], read_rows), "boat_steps": later_steps,
+                  "reference_boat_steps": reference_steps} for i, d in enumerate(designs)]
     text = markdown(rows)
     print(text)
     print(f"\nboat-steps per design: {new.boat_steps / len(designs) / 1e6:.2f} M by the method"
@@ -117,7 +141,7 @@ def main(argv=None) -> int:
     if args.json:
         with open(args.json, "w") as fh:
             reference = "the previous version's polar cache" if args.reference_cache else REFERENCE
-            json.dump({"lengths": lengths.tolist(), "reference": reference, "rows": rows,
+            json.dump({"lengths": lengths.tolist(), "reference": reference, "rows": rows, "spread_s": args.spread,
                        "method": P.AUTOPILOT_METHOD, "polar_dt": P.POLAR_DT}, fh, indent=2)
     if args.markdown:
         with open(args.markdown, "w") as fh:

@@ -20,11 +20,11 @@ Two searches to windward follow the grid, per design and wind speed:
   autopilot beats this way below ``windward_max_wind`` (its windward helm).
 
 ``taichi-sail polar`` runs every combination of the grids. The autopilot's own polar (``autopilot_polar``,
-``AUTOPILOT_METHOD``) takes a tenth of the boat-steps: its runs take a longer RK4 step (``POLAR_DT``) and are
-shorter; the sail angle is searched, not gridded (every fourth sail angle first, then the neighbours of each
-best: ``sail_step``); the steady beat's centre comes from longer runs at the grid's best upwind sails only, and
-its finer grid is searched along two lines; the windward mode's angle and sail are searched the same way, and
-only at the wind speeds whose row the windward helm can read (``windward_speeds``).
+``AUTOPILOT_METHOD``) takes a sixth of the boat-steps: its runs take a longer RK4 step (``POLAR_DT``), those of
+the steady beat and the windward mode are shorter; the sail angle is searched, not gridded (every fourth sail
+angle first, then the neighbours of each best: ``sail_step``); the steady beat's centre is looked for from 30 deg
+off the wind only, and its finer grid is searched along two lines; the windward mode's angle and sail are
+searched the same way, and only at the wind speeds whose row the windward helm can read (``windward_speeds``).
 docs/autopilot.md gives what each of these costs and changes.
 """
 
@@ -254,9 +254,9 @@ def compute_polar(designs: Sequence[BoatParams], make_engine, wind_speeds=POLAR_
     (most speed within the heel limit, best VMG up and down) until every best has both neighbours tried: on a
     curve with one maximum that finds the grid's best, without the other sail angles (their entries of the
     per-sail arrays are NaN; ``vmg_up`` abaft the beam and ``vmg_down`` forward of it are over the sail angles
-    tried). ``beat`` replaces ``BEAT_REFINEMENT``. ``beat_centre`` ({"duration", "measure", "from_deg"}) chooses
-    the steady beat's centre from longer runs than the grid's, from that heading to the beam, each at the grid's
-    best-VMG sail (``_longer_upwind_runs``). ``windward_speeds`` (a subset of
+    tried). ``beat`` replaces ``BEAT_REFINEMENT``. ``beat_centre`` ({"from_deg"}) looks for the steady beat's
+    centre only from that angle off the wind to the beam (else at every heading of the grid): an oscillating run
+    closer to the wind can come out ahead by luck (docs/autopilot.md). ``windward_speeds`` (a subset of
     ``wind_speeds``) are the speeds where the windward mode is searched; its entries at the others are NaN.
     ``progress(done, total)`` gets the boat-steps done and planned as the launches run.
     """
@@ -292,13 +292,12 @@ def compute_polar(designs: Sequence[BoatParams], make_engine, wind_speeds=POLAR_
                   best_sail=sails[kbest], vmg_up=vmg_up, vmg_down=downwind.max(axis=3),
                   status_ok=runs["ok"] & tried)
     positive = twa >= 0.0
-    upwind_for_centre, up_sail = vmg_up, polar.vmg_up_sail
+    upwind_for_centre = vmg_up
     if beat_centre is not None:
-        upwind_for_centre, up_sail = _longer_upwind_runs(designs, make_engine, speeds, twa, sails, kup, beat_centre,
-                                                         dt, work)
+        upwind_for_centre = np.where(_centre_headings(twa, beat_centre["from_deg"]), vmg_up, -np.inf)
     j = np.flatnonzero(positive)[_smoothed_argmax(upwind_for_centre[:, :, positive], axis=2)]
     centre_twa = np.abs(twa[j])
-    centre_sail = np.take_along_axis(up_sail, j[..., None], 2)[..., 0]
+    centre_sail = np.take_along_axis(polar.vmg_up_sail, j[..., None], 2)[..., 0]
     polar.beat = _steady_beat(designs, make_engine, speeds, centre_twa, centre_sail, dt, beat or BEAT_REFINEMENT,
                               work)
     if windward is not None:
@@ -342,21 +341,9 @@ def _sail_search(designs, make_engine, design_of, speed_of, twa_of, gain_of, sai
     return out
 
 
-def _longer_upwind_runs(designs, make_engine, speeds, twa, sails, kup, r: dict, dt, work):
-    """The grid's upwind VMG again, from runs of ``r["duration"]`` s measured over the last ``r["measure"]``, at
-    the grid's headings from ``r["from_deg"]`` to the beam, each at its best-VMG sail. Close to the wind this
-    boat oscillates, and over a short window an oscillating run can come out ahead by luck: the steady beat's
-    centre then lands far from the steady beat (docs/autopilot.md). Returns (D, S, A) arrays: the VMG there
-    (-inf at the other headings) and its sail, rad."""
-    D, S, A = kup.shape
-    headings = np.flatnonzero((np.abs(twa) >= np.radians(r["from_deg"]) - 1e-9) & (np.abs(twa) <= np.pi / 2))
-    d_i, s_i, a_i = (g.ravel() for g in np.meshgrid(np.arange(D), np.arange(S), headings, indexing="ij"))
-    k_i = kup[d_i, s_i, a_i]
-    runs = _heading_hold(designs, make_engine, d_i, speeds[s_i], twa[a_i], sails[k_i], np.zeros(d_i.size),
-                         r["duration"], r["measure"], dt, work)
-    upwind = np.full((D, S, A), -np.inf)
-    upwind[d_i, s_i, a_i] = runs["upwind"]
-    return upwind, sails[kup]
+def _centre_headings(twa: np.ndarray, from_deg: float) -> np.ndarray:
+    """(A,) where the steady beat's centre may lie: from ``from_deg`` off the wind to the beam."""
+    return (np.abs(twa) >= np.radians(from_deg) - 1e-9) & (np.abs(twa) <= np.pi / 2)
 
 
 def _grid_scores(twa_of: np.ndarray, limit: float):
@@ -524,14 +511,14 @@ at 0.02 s, for steady speeds that differ by under 1e-4 of themselves on a reach 
 12 m hull (docs/autopilot.md)."""
 
 AUTOPILOT_METHOD: dict[str, dict[str, Any]] = {
-    "grid": {"sail_step": 4, "duration": 120.0, "measure": 60.0},
-    "beat_centre": {"duration": 240.0, "measure": 120.0, "from_deg": 30.0},
+    "grid": {"sail_step": 4, "duration": 240.0, "measure": 120.0},
+    "beat_centre": {"from_deg": 30.0},
     "beat": dict(BEAT_REFINEMENT, duration=240.0, measure=120.0, line_search=True),
     "windward": dict(WINDWARD_GRID, gains=(0.45,), duration=600.0, measure=400.0, sail_step=2, angle_step=2),
 }
 """The autopilot's own polar (``autopilot_polar``): the grid with every fourth sail angle first and then the
-neighbours of the best ones (``compute_polar``'s ``sail_step``), 120 s runs measured over the last 60 s; the
-steady beat's centre from 240 s runs at the grid's best upwind sails from 30 deg to the beam, its finer grid
+neighbours of the best ones (``compute_polar``'s ``sail_step``), 240 s runs measured over the last 120 s; the
+steady beat's centre the grid's best upwind heading from 30 deg to the beam, its finer grid
 searched along two lines (its headings, then its sails), 240 s runs; the windward mode at the one rudder gain,
 0.45, that ``taichi-sail polar`` finds best at every speed for the reference boat, every other angle and sail
 angle first, then the neighbours of the best, 600 s runs measured over the last 400 s. ``taichi-sail polar``
