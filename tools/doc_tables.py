@@ -284,6 +284,12 @@ def vector_limits_table(data: dict) -> str:
     return _tool("vector_limits").markdown(data)
 
 
+@renderer("polar-methods")
+def polar_methods_table(data: dict) -> str:
+    """tools/polar_methods.py: how far the autopilot's polar by its method moved from the full grid's."""
+    return _tool("polar_methods").markdown(data["rows"])
+
+
 @renderer("cpu-blocks")
 def cpu_blocks_table(data: dict) -> str:
     """tools/cpu_blocks.py: how the CPU backend splits a launch's boats between the cores."""

@@ -90,6 +90,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="write the comparison here")
     ap.add_argument("--markdown", help="write the table here")
     args = ap.parse_args(argv)
+    if args.spread is not None and not args.spread > 0:
+        ap.error(f"--spread: {args.spread:g}; expected a positive number of seconds")
     try:
         a, b, c = args.lengths.split(":")
         lengths = np.linspace(float(a), float(b), int(c))
@@ -105,9 +107,6 @@ def main(argv=None) -> int:
     with progress.phase(f"the autopilot's polar of {len(designs)} designs by its method") as ph:
         new = P.autopilot_polar(designs, make, progress=ph.update)
     reference_steps = None
-    if args.spread is not None and args.spread <= 0:
-        ap.error(f"--spread: {args.spread:g}; expected a positive number of seconds")
-
     def previous_method(later: float = 0.0):
         r = REFERENCE
         what = "by the previous method" + (f", its runs {later:g} s longer" if later else "")
