@@ -56,8 +56,9 @@ SPEED_COLUMNS = (BEAT_COLUMN, RUN_COLUMN, BEAT_SAIL_COLUMN, RUN_SAIL_COLUMN, COU
                  WINDWARD_SAIL_COLUMN, WINDWARD_GAIN_COLUMN)
 """The per-speed quantities of a design's polar row that ``load_speed_table`` reads, in its order."""
 SPEED_OFFSET = {column: k * NW for k, column in enumerate(SPEED_COLUMNS)}
-SPEED_TABLE_SIZE = len(SPEED_COLUMNS) * NW
 """Where each quantity's first speed lies in ``load_speed_table``'s vector."""
+SPEED_TABLE_SIZE = len(SPEED_COLUMNS) * NW
+"""The length of ``load_speed_table``'s vector."""
 
 
 class AutopilotTypes(NamedTuple):
